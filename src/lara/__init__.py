@@ -1,0 +1,3 @@
+"""LaRa lab: Latents and Rays for multi-camera BEV segmentation."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,1 @@
+"""Data: the batch contract, BEV rasterisation, SimScenes and nuScenes."""

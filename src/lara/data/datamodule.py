@@ -1,0 +1,83 @@
+"""The LightningDataModule every dataset plugs into: it only needs `make_dataset(split)`."""
+
+from __future__ import annotations
+
+import lightning as L
+from torch.utils.data import DataLoader, Dataset
+
+from lara.data.batch import NUSCENES_CAMERAS, check_tasks
+from lara.geometry import BevGrid
+
+
+class BevDataModule(L.LightningDataModule):
+    """Train / val / test loaders over datasets that follow the batch contract (DESIGN.md).
+
+    Subclasses implement `make_dataset(split)` for split in {"train", "val", "test"} and may
+    override `prepare_data()` (runs once, on rank zero: rendering or label caches).
+    """
+
+    def __init__(
+        self,
+        *,
+        grid,
+        tasks=("vehicle",),
+        image_size=(224, 480),
+        cameras=NUSCENES_CAMERAS,
+        batch_size: int = 4,
+        val_batch_size: int | None = None,
+        num_workers: int = 0,
+        pin_memory: bool = False,
+    ):
+        super().__init__()
+        self.grid = BevGrid.from_config(grid)
+        self.tasks = check_tasks(tasks)
+        self.image_size = tuple(int(v) for v in image_size)
+        if len(self.image_size) != 2 or min(self.image_size) <= 0:
+            raise ValueError(f"data.image_size must be (H, W) with positive sizes, got {image_size}")
+        self.cameras = tuple(cameras)
+        if not self.cameras:
+            raise ValueError("data.cameras is empty: at least one camera is needed")
+        if batch_size <= 0:
+            raise ValueError(f"data.batch_size must be > 0, got {batch_size}")
+        self.batch_size = int(batch_size)
+        self.val_batch_size = int(val_batch_size or batch_size)
+        self.num_workers = int(num_workers)
+        self.pin_memory = bool(pin_memory)
+        self.datasets: dict[str, Dataset] = {}
+
+    @property
+    def num_cameras(self) -> int:
+        return len(self.cameras)
+
+    def make_dataset(self, split: str) -> Dataset:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def dataset(self, split: str) -> Dataset:
+        if split not in self.datasets:
+            self.datasets[split] = self.make_dataset(split)
+        return self.datasets[split]
+
+    def setup(self, stage: str | None = None) -> None:
+        splits = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), None: ("train", "val")}
+        for split in splits.get(stage, ()):
+            self.dataset(split)
+
+    def _loader(self, split: str, shuffle: bool, batch_size: int) -> DataLoader:
+        return DataLoader(
+            self.dataset(split),
+            batch_size=batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
+            persistent_workers=self.num_workers > 0,
+            drop_last=shuffle,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", True, self.batch_size)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", False, self.val_batch_size)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", False, self.val_batch_size)
