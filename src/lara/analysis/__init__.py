@@ -1,0 +1,1 @@
+"""Reading what training writes: sweep reports, W&B dashboards, attention studies."""

@@ -1,0 +1,364 @@
+"""Sweep -> table and plot: read every run's `metrics.json` under a multirun dir, average over seeds.
+
+A sweep point is identified by its Hydra overrides (`metrics.json["overrides"]`). The keys that
+vary between runs, other than the seed, are the swept keys; the runs sharing their values form
+one row (mean ± sample std over seeds). Only `status == "ok"` runs enter the mean; failed runs
+and points that never wrote a result are counted so a broken sweep is visible, not hidden.
+
+IoUs are stored as fractions and reported in percent, like the paper. The paper's nuScenes
+numbers sit in `PAPER_IOU`, keyed by (swept key, value), so the CPU-scale twin of a sweep gets
+the same column as its paper-scale original.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import statistics
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+SEED_KEY = "seed"
+DEFAULT_METRIC = "best.val/iou"
+# Not an ablation factor: the sweep selector itself (`sweep=<name>` on the command line).
+NON_FACTOR_KEYS = ("sweep",)
+
+# Paper numbers, nuScenes val, vehicle IoU % (REFERENCE.md: Table 1, Table 2, supplementary PETR).
+PAPER_IOU: dict[tuple[str, str], float] = {
+    # Table 1 (LaRa rows); the experiment bundles set grid, visibility and the paper recipe.
+    ("experiment", "paper_setting2_vis0"): 35.4,
+    ("experiment", "paper_setting1_vis40"): 41.4,
+    ("experiment", "paper_setting2_vis40"): 38.9,
+    # Table 2 left: input geometry embedding (Setting 2, vis > 0); PETR from the supplementary.
+    ("input_emb", "rays"): 35.4,
+    ("input_emb", "rays_cam_idx_fourier"): 34.4,
+    ("input_emb", "cam_idx_fourier"): 32.3,
+    ("input_emb", "fourier"): 30.5,
+    ("input_emb", "petr"): 34.8,
+    # Table 2 right: BEV query embedding.
+    ("query", "coords_radial"): 35.4,
+    ("query", "coords"): 35.1,
+    ("query", "fourier"): 30.6,
+    ("query", "learned"): 21.8,
+}
+# Fig. 3 gives curves, not numbers: the report states the paper's finding instead.
+PAPER_FINDINGS: dict[str, str] = {
+    "latents.N": "paper Fig. 3 (nuScenes): IoU rises with N from 64 to 512",
+    "latents.M": "paper Fig. 3 (nuScenes): no clear trend in M",
+    "latents.L": "paper Fig. 3 (nuScenes): no clear trend in L",
+}
+
+
+@dataclass
+class Run:
+    """One sweep point's result as written by training (or a point that never wrote one)."""
+
+    path: Path
+    status: str  # ok | failed | running | skipped | missing (no metrics.json at all)
+    overrides: dict[str, str]
+    metrics: dict = field(default_factory=dict)
+
+    @property
+    def error(self) -> str | None:
+        return self.metrics.get("error")
+
+
+@dataclass
+class Row:
+    """One sweep point averaged over seeds; values in percent."""
+
+    setting: tuple[tuple[str, str], ...]  # ((key, value), ...) in swept-key order
+    values: list[float]  # the metric of each ok run
+    n_failed: int
+    n_missing: int
+    paper: float | None
+    secondary: list[float] = field(default_factory=list)  # val/iou_vis40 alongside
+
+    @property
+    def label(self) -> str:
+        if not self.setting:
+            return "all runs"
+        if len(self.setting) == 1:
+            return self.setting[0][1]
+        return ", ".join(f"{k}={v}" for k, v in self.setting)
+
+    @property
+    def n_ok(self) -> int:
+        return len(self.values)
+
+    @property
+    def mean(self) -> float:
+        return statistics.fmean(self.values) if self.values else math.nan
+
+    @property
+    def std(self) -> float:
+        # Sample std over seeds; undefined for a single run (shown as no error bar).
+        return statistics.stdev(self.values) if len(self.values) > 1 else math.nan
+
+
+@dataclass
+class Summary:
+    name: str
+    metric: str
+    keys: list[str]
+    rows: list[Row]
+    failed: list[Run]
+    missing: list[Run]
+    num_runs: int
+
+
+def parse_overrides(overrides: list[str]) -> dict[str, str]:
+    """["latents.N=64", "+x=1"] -> {"latents.N": "64", "x": "1"} (Hydra's +/++ prefixes dropped)."""
+    out = {}
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} is not of the form key=value")
+        key, value = item.split("=", 1)
+        out[key.lstrip("+~")] = value
+    return out
+
+
+def load_runs(root: str | Path) -> list[Run]:
+    """Every run under `root`: dirs with a metrics.json, and Hydra job dirs that lack one."""
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"multirun dir {root} does not exist")
+    runs = []
+    for metrics_path in sorted(root.rglob("metrics.json")):
+        try:
+            metrics = json.loads(metrics_path.read_text())
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{metrics_path}: not valid JSON ({err})") from err
+        if "status" not in metrics or "overrides" not in metrics:
+            raise ValueError(f"{metrics_path}: missing 'status' or 'overrides' (keys: {sorted(metrics)})")
+        runs.append(Run(metrics_path.parent, metrics["status"], parse_overrides(metrics["overrides"]), metrics))
+    # A job killed before writing anything (OOM, SLURM timeout) still left its .hydra dir.
+    done = {r.path for r in runs}
+    for overrides_path in sorted(root.rglob(".hydra/overrides.yaml")):
+        job_dir = overrides_path.parent.parent
+        if job_dir not in done:
+            overrides = yaml.safe_load(overrides_path.read_text()) or []
+            runs.append(Run(job_dir, "missing", parse_overrides(overrides)))
+    return runs
+
+
+def swept_keys(runs: list[Run]) -> list[str]:
+    """Override keys whose value differs between runs, seed excluded, in first-seen order."""
+    keys: list[str] = []
+    for run in runs:
+        keys += [k for k in run.overrides if k not in keys]
+    keys = [k for k in keys if k != SEED_KEY and k not in NON_FACTOR_KEYS]
+    return [k for k in keys if len({r.overrides.get(k) for r in runs}) > 1]
+
+
+def metric_value(metrics: dict, metric: str) -> float | None:
+    """'best.val/iou' -> metrics['best']['val/iou'] (None when that section or key is absent)."""
+    section, _, name = metric.partition(".")
+    value = (metrics.get(section) or {}).get(name)
+    return None if value is None else float(value)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _sort_key(setting: tuple[tuple[str, str], ...]):
+    # Numbers ascending; named choices in the paper's table order, then alphabetically.
+    key = []
+    for k, v in setting:
+        if _is_number(v):
+            key.append((0, float(v), ""))
+        else:
+            paper_order = [val for (pk, val) in PAPER_IOU if pk == k]
+            rank = paper_order.index(v) if v in paper_order else len(paper_order)
+            key.append((1, rank, v))
+    return key
+
+
+def sweep_name(runs: list[Run], root: Path) -> str:
+    names = {r.metrics.get("sweep_name") for r in runs if r.metrics.get("sweep_name")}
+    return names.pop() if len(names) == 1 else root.name
+
+
+def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep") -> Summary:
+    """Group runs by their swept-key values and average the metric (in %) over seeds."""
+    if not runs:
+        raise ValueError(f"sweep {name!r}: no runs found (no metrics.json and no .hydra dirs)")
+    keys = swept_keys(runs)
+    secondary = metric.rsplit("/", 1)[0] + "/iou_vis40" if metric.endswith("/iou") else None
+    groups: dict[tuple, list[Run]] = {}
+    for run in runs:
+        setting = tuple((k, run.overrides.get(k, "")) for k in keys)
+        groups.setdefault(setting, []).append(run)
+    rows = []
+    for setting in sorted(groups, key=_sort_key):
+        members = groups[setting]
+        ok = [r for r in members if r.status == "ok"]
+        values, extra = [], []
+        for r in ok:
+            v = metric_value(r.metrics, metric)
+            if v is None:
+                raise ValueError(f"{r.path / 'metrics.json'}: status ok but no {metric!r}")
+            values.append(100.0 * v)
+            s = metric_value(r.metrics, secondary) if secondary else None
+            if s is not None:
+                extra.append(100.0 * s)
+        paper = PAPER_IOU.get(setting[0]) if len(setting) == 1 else None
+        rows.append(
+            Row(
+                setting=setting,
+                values=values,
+                n_failed=sum(r.status == "failed" for r in members),
+                n_missing=sum(r.status not in ("ok", "failed") for r in members),
+                paper=paper,
+                secondary=extra,
+            )
+        )
+    return Summary(
+        name=name,
+        metric=metric,
+        keys=keys,
+        rows=rows,
+        failed=[r for r in runs if r.status == "failed"],
+        missing=[r for r in runs if r.status not in ("ok", "failed")],
+        num_runs=len(runs),
+    )
+
+
+def _pm(values: list[float]) -> str:
+    if not values:
+        return "—"
+    mean = statistics.fmean(values)
+    return f"{mean:.1f} ± {statistics.stdev(values):.1f}" if len(values) > 1 else f"{mean:.1f}"
+
+
+def to_markdown(summary: Summary) -> str:
+    """The paper-style table: ours (mean ± std over seeds) beside the paper's nuScenes number."""
+    head = " / ".join(summary.keys) if summary.keys else "setting"
+    lines = [
+        f"## {summary.name}",
+        "",
+        f"Metric: `{summary.metric}` in %, mean ± std over seeds; {summary.num_runs} runs in total.",
+        "",
+        f"| {head} | IoU (ours) | IoU vis>40% (ours) | runs | failed | missing | paper (nuScenes) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for row in summary.rows:
+        paper = f"{row.paper:.1f}" if row.paper is not None else "—"
+        lines.append(
+            f"| {row.label} | {_pm(row.values)} | {_pm(row.secondary)} | {row.n_ok} | {row.n_failed} "
+            f"| {row.n_missing} | {paper} |"
+        )
+    notes = [PAPER_FINDINGS[k] for k in summary.keys if k in PAPER_FINDINGS]
+    if notes:
+        lines += ["", *(f"Note: {n}." for n in notes)]
+    if summary.failed:
+        lines += ["", "### Failed runs", ""]
+        for run in summary.failed:
+            first = (run.error or "no error recorded").strip().splitlines()[0]
+            overrides = " ".join(f"{k}={v}" for k, v in run.overrides.items())
+            lines.append(f"- `{overrides}`: {first}")
+    if summary.missing:
+        lines += ["", "### Unfinished runs (no result yet: re-run the sweep to fill them in)", ""]
+        for run in summary.missing:
+            overrides = " ".join(f"{k}={v}" for k, v in run.overrides.items())
+            lines.append(f"- `{overrides}` ({run.status})")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(summary: Summary, path: str | Path) -> Path:
+    path = Path(path)
+    columns = [*(summary.keys or ["setting"]), "iou_mean", "iou_std", "iou_vis40_mean", "iou_vis40_std",
+               "runs", "failed", "missing", "paper_iou"]
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(columns)
+        for row in summary.rows:
+            sec = row.secondary
+            writer.writerow([
+                *([v for _, v in row.setting] or [row.label]),
+                _fmt(row.mean), _fmt(row.std),
+                _fmt(statistics.fmean(sec) if sec else math.nan),
+                _fmt(statistics.stdev(sec) if len(sec) > 1 else math.nan),
+                row.n_ok, row.n_failed, row.n_missing,
+                "" if row.paper is None else row.paper,
+            ])
+    return path
+
+
+def _fmt(x: float) -> str:
+    return "" if math.isnan(x) else f"{x:.3f}"
+
+
+def is_numeric(summary: Summary) -> bool:
+    """A single swept key with numeric values (N, M, L): plot a curve, not bars."""
+    return len(summary.keys) == 1 and all(_is_number(r.setting[0][1]) for r in summary.rows)
+
+
+def plot(summary: Summary, path: str | Path) -> Path:
+    """IoU against a numeric key with error bars, or bars (ours, paper) for categorical choices."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    rows = [r for r in summary.rows if r.n_ok]
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(summary.rows) + 2), 3.5))
+    std = [0.0 if math.isnan(r.std) else r.std for r in rows]
+    if is_numeric(summary):
+        xs = [float(r.setting[0][1]) for r in rows]
+        ax.errorbar(xs, [r.mean for r in rows], yerr=std, marker="o", capsize=4, label="ours (mean ± std)")
+        if xs and min(xs) > 0 and max(xs) / min(xs) >= 8:
+            ax.set_xscale("log", base=2)  # N = 64..512 spreads evenly on a log axis
+        ax.set_xticks(xs, [r.setting[0][1] for r in rows])
+        ax.set_xlabel(summary.keys[0])
+    else:
+        labels = [r.label for r in summary.rows]
+        idx = {r.label: i for i, r in enumerate(summary.rows)}
+        has_paper = any(r.paper is not None for r in summary.rows)
+        width = 0.4 if has_paper else 0.6
+        shift = width / 2 if has_paper else 0.0
+        ax.bar([idx[r.label] - shift for r in rows], [r.mean for r in rows], width, yerr=std, capsize=4,
+               label="ours (mean ± std)")
+        if has_paper:
+            paper = [(i, r.paper) for i, r in enumerate(summary.rows) if r.paper is not None]
+            ax.bar([i + shift for i, _ in paper], [p for _, p in paper], width, color="0.7",
+                   label="paper (nuScenes)")
+        ax.set_xticks(range(len(labels)), labels, rotation=20, ha="right")
+        ax.set_xlabel(" / ".join(summary.keys) or "setting")
+    ax.set_ylabel(f"{summary.metric} (%)")
+    ax.set_title(summary.name)
+    ax.grid(alpha=0.3)
+    top = max([r.mean + s for r, s in zip(rows, std)] + [r.paper or 0.0 for r in summary.rows] + [1.0])
+    if not is_numeric(summary):
+        ax.set_ylim(0, 1.25 * top)  # headroom so the legend does not cover the bars
+    ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def write_report(root: str | Path, out_dir: str | Path | None = None, metric: str = DEFAULT_METRIC) -> dict:
+    """Table (report.md, report.csv) and plot (report.png) for the sweep under `root`."""
+    root = Path(root)
+    runs = load_runs(root)
+    summary = summarise(runs, metric=metric, name=sweep_name(runs, root))
+    out = Path(out_dir) if out_dir is not None else root
+    out.mkdir(parents=True, exist_ok=True)
+    markdown = out / "report.md"
+    markdown.write_text(to_markdown(summary))
+    return {
+        "summary": summary,
+        "markdown": markdown,
+        "csv": write_csv(summary, out / "report.csv"),
+        "plot": plot(summary, out / "report.png"),
+    }

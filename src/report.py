@@ -1,0 +1,25 @@
+"""Sweep report: `python src/report.py multirun/<sweep>` -> report.md, report.csv, report.png.
+
+Reads only the runs' metrics.json files (see lara.analysis.report).
+"""
+
+import argparse
+
+from lara.analysis.report import DEFAULT_METRIC, write_report
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("multirun_dir", help="a Hydra multirun dir, e.g. multirun/input_embeddings")
+    parser.add_argument("--out", default=None, help="where to write the report (default: the multirun dir)")
+    parser.add_argument("--metric", default=DEFAULT_METRIC,
+                        help="section.name in metrics.json, e.g. best.val/iou, final.val/iou, test.test/iou")
+    args = parser.parse_args(argv)
+    result = write_report(args.multirun_dir, args.out, metric=args.metric)
+    print(result["markdown"].read_text())
+    for kind in ("markdown", "csv", "plot"):
+        print(f"{kind}: {result[kind]}")
+
+
+if __name__ == "__main__":
+    main()

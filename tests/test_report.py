@@ -1,0 +1,131 @@
+"""Sweep reports from synthetic metrics.json trees (the end-to-end sweep tests are in test_sweeps.py)."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from lara.analysis.report import (
+    PAPER_IOU,
+    is_numeric,
+    load_runs,
+    parse_overrides,
+    summarise,
+    swept_keys,
+    to_markdown,
+    write_report,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def write_run(root: Path, overrides: list[str], iou: float | None, status: str = "ok",
+              sweep_name: str = "input_embeddings", error: str | None = None) -> Path:
+    run_dir = root / ",".join(overrides)
+    run_dir.mkdir(parents=True)
+    metrics = {
+        "status": status,
+        "error": error,
+        "overrides": overrides,
+        "sweep_name": sweep_name,
+        "best": None if iou is None else {"val/iou": iou, "val/iou_vis40": iou + 0.02},
+        "final": None if iou is None else {"val/iou": iou - 0.01},
+        "test": None,
+    }
+    (run_dir / "metrics.json").write_text(json.dumps(metrics))
+    return run_dir
+
+
+@pytest.fixture
+def embedding_sweep(tmp_path):
+    root = tmp_path / "multirun" / "input_embeddings"
+    write_run(root, ["input_emb=rays", "seed=0"], 0.30)
+    write_run(root, ["input_emb=rays", "seed=1"], 0.34)
+    write_run(root, ["input_emb=fourier", "seed=0"], 0.20)
+    write_run(root, ["input_emb=fourier", "seed=1"], None, status="failed",
+              error="RuntimeError: fail_for_test\nTraceback ...")
+    # A job killed before writing metrics.json: only Hydra's .hydra dir exists.
+    killed = root / "input_emb=petr,seed=0" / ".hydra"
+    killed.mkdir(parents=True)
+    (killed / "overrides.yaml").write_text("- input_emb=petr\n- seed=0\n")
+    return root
+
+
+def test_parse_overrides_drops_hydra_prefixes():
+    assert parse_overrides(["latents.N=64", "+extra=a=b", "++x=1"]) == {"latents.N": "64", "extra": "a=b", "x": "1"}
+    with pytest.raises(ValueError, match="noequals"):
+        parse_overrides(["noequals"])
+
+
+def test_seed_is_not_a_swept_key(embedding_sweep):
+    runs = load_runs(embedding_sweep)
+    assert len(runs) == 5
+    assert swept_keys(runs) == ["input_emb"]
+
+
+def test_rows_average_over_seeds_and_count_failures(embedding_sweep):
+    summary = summarise(load_runs(embedding_sweep), name="input_embeddings")
+    rows = {r.label: r for r in summary.rows}
+    # Paper table order: rays, ..., fourier, petr.
+    assert [r.label for r in summary.rows] == ["rays", "fourier", "petr"]
+    assert rows["rays"].mean == pytest.approx(32.0)
+    assert rows["rays"].std == pytest.approx(2.8284, abs=1e-3)  # sample std of 30, 34
+    assert rows["rays"].n_ok == 2 and rows["rays"].paper == PAPER_IOU[("input_emb", "rays")] == 35.4
+    assert rows["fourier"].n_ok == 1 and rows["fourier"].n_failed == 1
+    assert rows["petr"].n_ok == 0 and rows["petr"].n_missing == 1
+    assert [r.overrides["input_emb"] for r in summary.failed] == ["fourier"]
+
+
+def test_markdown_shows_ours_beside_the_paper_and_lists_failures(embedding_sweep):
+    text = to_markdown(summarise(load_runs(embedding_sweep), name="input_embeddings"))
+    assert "| rays | 32.0 ± 2.8 | 34.0 ± 2.8 | 2 | 0 | 0 | 35.4 |" in text
+    assert "| fourier | 20.0 | 22.0 | 1 | 1 | 0 | 30.5 |" in text
+    assert "| petr | — | — | 0 | 0 | 1 | 34.8 |" in text
+    assert "`input_emb=fourier seed=1`: RuntimeError: fail_for_test" in text
+
+
+def test_write_report_creates_markdown_csv_and_png(embedding_sweep, tmp_path):
+    out = write_report(embedding_sweep, tmp_path / "report")
+    assert out["plot"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with out["csv"].open() as f:
+        rows = list(csv.DictReader(f))
+    assert [r["input_emb"] for r in rows] == ["rays", "fourier", "petr"]
+    assert float(rows[0]["iou_mean"]) == pytest.approx(32.0)
+    assert rows[1]["failed"] == "1" and rows[0]["paper_iou"] == "35.4"
+    assert out["summary"].name == "input_embeddings"  # from metrics.json sweep_name
+
+
+def test_numeric_key_sorts_numerically_and_plots_a_curve(tmp_path):
+    root = tmp_path / "sensitivity_N"
+    for n, iou in [(512, 0.4), (64, 0.3), (128, 0.35)]:
+        for seed in (0, 1):
+            write_run(root, [f"latents.N={n}", f"seed={seed}"], iou + 0.01 * seed, sweep_name="sensitivity_N")
+    out = write_report(root)
+    summary = out["summary"]
+    assert is_numeric(summary)
+    assert [r.label for r in summary.rows] == ["64", "128", "512"]
+    assert "IoU rises with N" in out["markdown"].read_text()
+    assert (root / "report.png").exists()
+
+
+def test_run_with_ok_status_but_no_metric_is_an_error(tmp_path):
+    write_run(tmp_path, ["input_emb=rays", "seed=0"], None, status="ok")
+    with pytest.raises(ValueError, match="best.val/iou"):
+        summarise(load_runs(tmp_path))
+
+
+def test_empty_or_absent_dir_fails_clearly(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nowhere"):
+        load_runs(tmp_path / "nowhere")
+    with pytest.raises(ValueError, match="no runs found"):
+        summarise(load_runs(tmp_path))
+
+
+def test_cli_writes_the_report(embedding_sweep, tmp_path):
+    result = subprocess.run([sys.executable, str(REPO / "src" / "report.py"), str(embedding_sweep),
+                             "--out", str(tmp_path / "cli")], capture_output=True, text=True, check=True)
+    assert "| rays | 32.0 ± 2.8" in result.stdout
+    assert {p.name for p in (tmp_path / "cli").iterdir()} == {"report.md", "report.csv", "report.png"}
