@@ -1,0 +1,5 @@
+# Table 2 row "cam idx + Fourier": a composition, not a new class.
+_target_: lara.embeddings.input.CompositeEmbedding
+parts: [cam_idx, fourier]
+options:
+  fourier: {num_bands: 25}

@@ -1,0 +1,2 @@
+# Input embedding: see lara.embeddings.input.PluckerEmbedding
+_target_: lara.embeddings.input.PluckerEmbedding

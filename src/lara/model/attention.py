@@ -1,0 +1,139 @@
+"""Multi-head attention blocks of LaRa (supplementary, "Attention modules").
+
+All attention goes through F.scaled_dot_product_attention. The attention weights are only
+materialised when a caller asks for them (return_attention=True, for analysis): the decoder
+of the paper config would otherwise hold 40,000 x 256 x 16 weights per sample.
+
+Shapes: B batch, Lq queries, Lk keys, H heads, D = inner width, Dh = D / H.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def check_heads(heads: int, width: int, heads_key: str, width_key: str) -> None:
+    """Fail clearly when a head count does not split a width into equal heads."""
+    if heads < 1 or width % heads != 0:
+        raise ValueError(f"{heads_key}={heads} does not divide {width_key}={width}")
+
+
+def attention_weights(q: torch.Tensor, k: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+    """softmax(q k^T / sqrt(Dh) + bias): q [B, H, Lq, Dh], k [B, H, Lk, Dh] -> [B, H, Lq, Lk].
+
+    The explicit reference of what SDPA computes; used only when weights are requested.
+    """
+    logits = q @ k.transpose(-2, -1) * q.shape[-1] ** -0.5
+    if bias is not None:
+        logits = logits + bias
+    return logits.softmax(dim=-1)
+
+
+class MultiHeadAttention(nn.Module):
+    """Attention of queries [B, Lq, query_dim] over a context [B, Lk, context_dim].
+
+    Q, K, V are projected to `dim` (d_model of the paper) split into `heads`; the output is
+    projected back to query_dim. `bias` is an additive logit bias broadcastable to
+    [B, H, Lq, Lk] (the azimuth prior).
+    """
+
+    def __init__(self, *, query_dim: int, context_dim: int, heads: int, dim: int | None = None):
+        super().__init__()
+        dim = query_dim if dim is None else dim
+        if dim % heads != 0:
+            raise ValueError(f"attention heads={heads} does not divide its width dim={dim}")
+        self.heads = heads
+        self.to_q = nn.Linear(query_dim, dim)
+        self.to_k = nn.Linear(context_dim, dim)
+        self.to_v = nn.Linear(context_dim, dim)
+        self.to_out = nn.Linear(dim, query_dim)
+
+    def _split(self, x: torch.Tensor) -> torch.Tensor:
+        # [B, L, D] -> [B, H, L, Dh]
+        b, n, d = x.shape
+        return x.view(b, n, self.heads, d // self.heads).transpose(1, 2)
+
+    def forward(
+        self,
+        x: torch.Tensor,
+        context: torch.Tensor,
+        bias: torch.Tensor | None = None,
+        return_attention: bool = False,
+    ):
+        q, k, v = self._split(self.to_q(x)), self._split(self.to_k(context)), self._split(self.to_v(context))
+        weights = None
+        if return_attention:
+            weights = attention_weights(q, k, bias)  # [B, H, Lq, Lk]
+            out = weights @ v
+        else:
+            out = F.scaled_dot_product_attention(q, k, v, attn_mask=bias)
+        b, h, n, dh = out.shape
+        out = self.to_out(out.transpose(1, 2).reshape(b, n, h * dh))  # [B, Lq, query_dim]
+        return (out, weights) if return_attention else out
+
+
+class FeedForward(nn.Module):
+    """Linear -> GELU -> Linear with hidden width mlp_ratio * dim (ratio 1 in the official code)."""
+
+    def __init__(self, dim: int, mlp_ratio: float = 1.0):
+        super().__init__()
+        hidden = max(1, int(round(dim * mlp_ratio)))
+        self.net = nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Linear(hidden, dim))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+class CrossAttentionBlock(nn.Module):
+    """Pre-LN cross-attention followed by a pre-LN residual MLP.
+
+        x := Attn(LN(x), LN(context)) [+ x if residual]
+        x := MLP(LN(x)) + x
+
+    residual=True for the latent <- input block; the paper's decoder (BEV query <- latents)
+    uses residual=False, because a segmentation feature is not a residual of coordinates.
+    """
+
+    def __init__(
+        self,
+        *,
+        query_dim: int,
+        context_dim: int,
+        heads: int,
+        dim: int | None = None,
+        mlp_ratio: float = 1.0,
+        residual: bool = True,
+    ):
+        super().__init__()
+        self.residual = residual
+        self.norm_query = nn.LayerNorm(query_dim)
+        self.norm_context = nn.LayerNorm(context_dim)
+        self.attn = MultiHeadAttention(query_dim=query_dim, context_dim=context_dim, heads=heads, dim=dim)
+        self.norm_mlp = nn.LayerNorm(query_dim)
+        self.mlp = FeedForward(query_dim, mlp_ratio)
+
+    def forward(self, x, context, bias=None, return_attention: bool = False):
+        out = self.attn(self.norm_query(x), self.norm_context(context), bias, return_attention)
+        out, weights = out if return_attention else (out, None)
+        x = out + x if self.residual else out
+        x = self.mlp(self.norm_mlp(x)) + x
+        return (x, weights) if return_attention else x
+
+
+class SelfAttentionBlock(nn.Module):
+    """Pre-LN residual self-attention followed by a pre-LN residual MLP."""
+
+    def __init__(self, *, dim: int, heads: int, mlp_ratio: float = 1.0):
+        super().__init__()
+        self.norm = nn.LayerNorm(dim)
+        self.attn = MultiHeadAttention(query_dim=dim, context_dim=dim, heads=heads)
+        self.norm_mlp = nn.LayerNorm(dim)
+        self.mlp = FeedForward(dim, mlp_ratio)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # One LayerNorm for Q, K and V: they are the same tensor (paper: LN(latents) three times).
+        y = self.norm(x)
+        x = self.attn(y, y) + x
+        return self.mlp(self.norm_mlp(x)) + x

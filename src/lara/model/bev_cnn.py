@@ -1,0 +1,69 @@
+"""BEV CNN: the Lift-Splat encoder-decoder (ResNet-18 layers 1..3, not pretrained) on the BEV map.
+
+    conv7x7/2 -> BN -> ReLU -> layer1 (1:2) -> layer2 (1:4) -> layer3 (1:8)
+    up to layer1's size + concat layer1 -> double conv -> up to the input size -> conv3x3 -> conv1x1
+
+The upsamplings go to the exact size of their target rather than fixed x4 / x2 factors so any
+X x Y (odd, not divisible by 8) comes back unchanged. `width` scales every stage (64 = LSS).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from timm.models.resnet import BasicBlock, make_blocks
+from torch import nn
+
+
+def _upsample(x: torch.Tensor, size) -> torch.Tensor:
+    return F.interpolate(x, size=size, mode="bilinear", align_corners=True)
+
+
+class BevDecoderCNN(nn.Module):
+    """[B, in_channels, X, Y] -> [B, num_outputs, X, Y] logits."""
+
+    def __init__(self, in_channels: int = 256, num_outputs: int = 1, width: int = 64):
+        super().__init__()
+        w = width
+        self.stem = nn.Sequential(
+            nn.Conv2d(in_channels, w, 7, stride=2, padding=3, bias=False), nn.BatchNorm2d(w), nn.ReLU(inplace=True)
+        )
+        # ResNet-18's layer1..layer3 (timm's blocks); timm's ResNet class fixes its stem at 64
+        # channels, so the stages are built directly to let `width` shrink them.
+        stages, _ = make_blocks((BasicBlock,) * 3, channels=(w, 2 * w, 4 * w), block_repeats=(2, 2, 2), inplanes=w)
+        (_, self.layer1), (_, self.layer2), (_, self.layer3) = stages
+        self.up1 = nn.Sequential(  # on concat(layer1, upsampled layer3)
+            nn.Conv2d(w + 4 * w, 4 * w, 3, padding=1, bias=False),
+            nn.BatchNorm2d(4 * w),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(4 * w, 4 * w, 3, padding=1, bias=False),
+            nn.BatchNorm2d(4 * w),
+            nn.ReLU(inplace=True),
+        )
+        self.head = nn.Sequential(
+            nn.Conv2d(4 * w, 2 * w, 3, padding=1, bias=False),
+            nn.BatchNorm2d(2 * w),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(2 * w, num_outputs, 1),
+        )
+        self._init_weights()
+
+    def _init_weights(self) -> None:
+        # As timm / torchvision ResNets: He init, and the last BN of each residual block at zero
+        # (LSS used resnet18(zero_init_residual=True)).
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            elif isinstance(m, nn.BatchNorm2d):
+                nn.init.ones_(m.weight)
+                nn.init.zeros_(m.bias)
+        for m in self.modules():
+            if isinstance(m, BasicBlock):
+                m.zero_init_last()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        size = x.shape[-2:]
+        x1 = self.layer1(self.stem(x))  # [B, w, X/2, Y/2]
+        x3 = self.layer3(self.layer2(x1))  # [B, 4w, X/8, Y/8]
+        x = self.up1(torch.cat([x1, _upsample(x3, x1.shape[-2:])], dim=1))  # [B, 4w, X/2, Y/2]
+        return self.head(_upsample(x, size))  # [B, T, X, Y]

@@ -1,0 +1,140 @@
+"""Image encoder E: a timm backbone cut after its stride-16 stage, fused to one stride-8 map.
+
+As in the official LaRa code (EfficientNet-B4 truncated after block 21): the stride-16 map is
+resized (bilinear, align_corners=True) to the stride-8 map's size, concatenated with it, and two
+conv3x3-BN-ReLU give `out_channels` (c = 128). Resizing to the stride-8 size rather than
+scaling by 2 keeps heights such as 56 (7 cells at stride 8, 4 at stride 16) working.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+from pathlib import Path
+from urllib.parse import urlparse
+
+import timm
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+HUB_TIMEOUT_S = 3.0
+
+
+def _feature_index(model: nn.Module, reduction: int, name: str) -> int:
+    """Index in timm's feature_info of the last feature map at the given reduction."""
+    hits = [i for i, f in enumerate(model.feature_info) if f["reduction"] == reduction]
+    if not hits:
+        found = [f["reduction"] for f in model.feature_info]
+        raise ValueError(f"encoder.name={name}: timm model has no stride-{reduction} feature map (has {found})")
+    return hits[-1]
+
+
+def _pretrained_host(name: str) -> tuple[str, int]:
+    """Host and port the timm weights of `name` would be downloaded from."""
+    cfg = timm.models.get_pretrained_cfg(name)
+    if cfg is not None and cfg.hf_hub_id:
+        url = os.environ.get("HF_ENDPOINT", "https://huggingface.co")
+    elif cfg is not None and cfg.url:
+        url = cfg.url
+    else:
+        raise ValueError(f"encoder.name={name}: timm has no pretrained weights for it; set encoder.pretrained=false")
+    parsed = urlparse(url)
+    return parsed.hostname or url, parsed.port or (443 if parsed.scheme == "https" else 80)
+
+
+def _require_hub(name: str) -> None:
+    """Fail in seconds, with the way out, when pretrained weights cannot be downloaded."""
+    if os.environ.get("HF_HUB_OFFLINE", "0") not in ("0", "", "false", "False"):
+        return  # the user asked the hub to read its local cache: let it
+    host, port = _pretrained_host(name)
+    try:
+        socket.create_connection((host, port), timeout=HUB_TIMEOUT_S).close()
+    except OSError as err:
+        raise RuntimeError(
+            f"encoder.pretrained=true but the weights of {name} cannot be downloaded ({host}:{port} is "
+            f"unreachable: {err}). Pass a local file instead: encoder.checkpoint=/path/to/weights "
+            f"(a timm/torch state dict of {name}), or set encoder.pretrained=false."
+        ) from err
+
+
+def load_backbone_checkpoint(model: nn.Module, path: str | os.PathLike) -> None:
+    """Load a timm/torch state dict (optionally wrapped in 'state_dict' / 'model') into the cut backbone.
+
+    Keys of the parts that were cut away (later stages, classifier) are ignored; any key the
+    cut backbone needs and the file lacks is an error.
+    """
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise FileNotFoundError(f"encoder.checkpoint={path}: no such file")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises several types for a corrupt file
+        raise RuntimeError(f"encoder.checkpoint={path}: cannot be read as a torch state dict ({err})") from err
+    for key in ("state_dict", "model"):
+        if isinstance(state, dict) and isinstance(state.get(key), dict):
+            state = state[key]
+    if not isinstance(state, dict):
+        raise RuntimeError(f"encoder.checkpoint={path}: holds a {type(state).__name__}, not a state dict")
+    state = {k.removeprefix("module."): v for k, v in state.items()}
+    needed = model.state_dict()
+    missing = [k for k in needed if k not in state]
+    if missing:
+        raise RuntimeError(
+            f"encoder.checkpoint={path}: lacks {len(missing)} of the {len(needed)} backbone weights, "
+            f"e.g. {missing[:3]} (is it a state dict of this encoder.name?)"
+        )
+    mismatched = [k for k in needed if state[k].shape != needed[k].shape]
+    if mismatched:
+        k = mismatched[0]
+        raise RuntimeError(
+            f"encoder.checkpoint={path}: {k} has shape {list(state[k].shape)}, the model expects {list(needed[k].shape)}"
+        )
+    model.load_state_dict({k: state[k] for k in needed}, strict=True)
+
+
+def conv_bn_relu(in_channels: int, out_channels: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(in_channels, out_channels, 3, padding=1, bias=False),
+        nn.BatchNorm2d(out_channels),
+        nn.ReLU(inplace=True),
+    )
+
+
+class ImageEncoder(nn.Module):
+    """[N, 3, H, W] -> [N, out_channels, ceil(H / 8), ceil(W / 8)].
+
+    pretrained: download timm's ImageNet weights (needs the hub); checkpoint: a local state-dict
+    file of the same timm model, which takes precedence and needs no network.
+    """
+
+    stride = 8
+
+    def __init__(
+        self,
+        name: str = "efficientnet_b4",
+        pretrained: bool = False,
+        checkpoint: str | None = None,
+        out_channels: int = 128,
+    ):
+        super().__init__()
+        use_hub = bool(pretrained) and not checkpoint
+        if use_hub:
+            _require_hub(name)
+        backbone = timm.create_model(name, pretrained=use_hub)
+        self.indices = [_feature_index(backbone, 8, name), _feature_index(backbone, 16, name)]
+        # Drop the stages after stride 16 and the classifier: they are never used.
+        backbone.prune_intermediate_layers(self.indices, prune_norm=True, prune_head=True)
+        if checkpoint:
+            load_backbone_checkpoint(backbone, checkpoint)
+        self.backbone = backbone
+        c8, c16 = (backbone.feature_info[i]["num_chs"] for i in self.indices)
+        self.out_channels = out_channels
+        self.fuse = nn.Sequential(conv_bn_relu(c8 + c16, out_channels), conv_bn_relu(out_channels, out_channels))
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        if images.ndim != 4 or images.shape[1] != 3:
+            raise ValueError(f"image encoder expects images [N, 3, H, W], got {list(images.shape)}")
+        x8, x16 = self.backbone.forward_intermediates(images, indices=self.indices, intermediates_only=True)
+        x16 = F.interpolate(x16, size=x8.shape[-2:], mode="bilinear", align_corners=True)
+        return self.fuse(torch.cat([x8, x16], dim=1))

@@ -1,0 +1,203 @@
+"""LaRa: Latents and Rays (CoRL 2022), a plain nn.Module built from plain arguments.
+
+    images [B, C, 3, H, W] --encoder--> F [B, C*h*w, c]
+    geometry --input_embedding--> raw [B, C, h, w, r] --MLP_ray--> E [B, C*h*w, d]
+    tokens = F (+) E                                              [B, C*h*w, c + d]
+    latents [N, M] <- cross-attention(latents, tokens), residual    [B, N, M]
+    L x self-attention blocks                                       [B, N, M]
+    query_embedding [Xq*Yq, q] --MLP_bev--> Q [Xq*Yq, p]
+    out <- cross-attention(Q, latents), NOT residual, + residual MLP [B, Xq*Yq, p]
+    -> [B, p, Xq, Yq] -> (bilinear to X x Y) -> BEV CNN -> logits [B, T, X, Y]
+
+Trainability options (all off in the paper configs): latent_init_std, residual_decoder, and the
+azimuth attention bias: latent j gets a home azimuth 2 pi j / N and kappa * cos(azimuth - home)
+is added to the logits of both cross-attentions (azimuth of the token's ray, of the BEV cell).
+It breaks the symmetry of near-identical latents from the first step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from lara.geometry import BevGrid, ray_directions
+from lara.model.attention import CrossAttentionBlock, SelfAttentionBlock, check_heads
+from lara.model.bev_cnn import BevDecoderCNN
+
+
+def two_layer_mlp(in_dim: int, out_dim: int) -> nn.Sequential:
+    """MLP_ray / MLP_bev: Linear -> GELU -> Linear."""
+    return nn.Sequential(nn.Linear(in_dim, out_dim), nn.GELU(), nn.Linear(out_dim, out_dim))
+
+
+def horizontal_unit(xy: torch.Tensor) -> torch.Tensor:
+    """(cos a, sin a) of the azimuth a = atan2(y, x) of vectors [..., >=2]."""
+    return F.normalize(xy[..., :2], dim=-1, eps=1e-6)
+
+
+class LaRa(nn.Module):
+    def __init__(
+        self,
+        *,
+        encoder: nn.Module,
+        input_embedding: nn.Module,
+        query_embedding: nn.Module,
+        grid: BevGrid,
+        num_outputs: int,
+        embed_dim: int = 128,
+        num_latents: int = 256,
+        latent_dim: int = 256,
+        num_layers: int = 4,
+        cross_heads: int = 32,
+        self_heads: int = 16,
+        decoder_heads: int = 16,
+        mlp_ratio: float = 1.0,
+        latent_init_std: float = 0.02,
+        residual_decoder: bool = False,
+        query_dim: int = 256,
+        query_downsample: int = 1,
+        bev_cnn_width: int = 64,
+        azimuth_bias_kappa: float = 0.0,
+        azimuth_bias_learned: bool = False,
+        num_cameras: int | None = None,
+        image_size=None,
+    ):
+        super().__init__()
+        grid = BevGrid.from_config(grid)
+        check_heads(cross_heads, latent_dim, "latents.cross_heads", "latent_dim")
+        check_heads(self_heads, latent_dim, "latents.self_heads", "latent_dim")
+        check_heads(decoder_heads, query_dim, "latents.decoder_heads", "query_dim")
+        if num_outputs < 1:
+            raise ValueError(f"num_outputs (one per task) must be >= 1, got {num_outputs}")
+        x, y = grid.shape
+        if query_downsample < 1 or x % query_downsample or y % query_downsample:
+            raise ValueError(f"query_downsample={query_downsample} does not divide the grid shape {x} x {y}")
+        self.grid = grid
+        self.query_shape = (x // query_downsample, y // query_downsample)
+        query_grid_shape = tuple(getattr(query_embedding, "grid_shape", self.query_shape))
+        if query_grid_shape != self.query_shape:
+            raise ValueError(
+                f"query embedding was built for grid_shape={query_grid_shape} but grid {x} x {y} with "
+                f"query_downsample={query_downsample} needs {self.query_shape}"
+            )
+        self.num_cameras = num_cameras
+        self.image_size = tuple(image_size) if image_size is not None else None
+
+        self.encoder = encoder
+        self.input_embedding = input_embedding
+        self.query_embedding = query_embedding
+        self.mlp_ray = two_layer_mlp(input_embedding.out_dim, embed_dim)
+        self.mlp_bev = two_layer_mlp(query_embedding.out_dim, query_dim)
+
+        # Official init: N(0, 0.02) clamped to [-2, 2].
+        self.latents = nn.Parameter(torch.randn(num_latents, latent_dim).mul_(latent_init_std).clamp_(-2.0, 2.0))
+        self.encoder_block = CrossAttentionBlock(
+            query_dim=latent_dim,
+            context_dim=encoder.out_channels + embed_dim,
+            heads=cross_heads,
+            mlp_ratio=mlp_ratio,
+            residual=True,
+        )
+        self.self_blocks = nn.ModuleList(
+            SelfAttentionBlock(dim=latent_dim, heads=self_heads, mlp_ratio=mlp_ratio) for _ in range(num_layers)
+        )
+        self.decoder_block = CrossAttentionBlock(
+            query_dim=query_dim,
+            context_dim=latent_dim,
+            heads=decoder_heads,
+            mlp_ratio=mlp_ratio,
+            residual=residual_decoder,
+        )
+        self.bev_cnn = BevDecoderCNN(in_channels=query_dim, num_outputs=num_outputs, width=bev_cnn_width)
+
+        # Azimuth prior: home directions of the latents and of the query cells.
+        self.azimuth_bias_on = azimuth_bias_learned or azimuth_bias_kappa != 0.0
+        kappa = torch.tensor(float(azimuth_bias_kappa))
+        if azimuth_bias_learned:
+            self.azimuth_kappa = nn.Parameter(kappa)
+        else:
+            self.register_buffer("azimuth_kappa", kappa)
+        self.azimuth_bias_scale = 1.0
+        home = 2.0 * math.pi * torch.arange(num_latents) / num_latents
+        self.register_buffer("latent_home", torch.stack([home.cos(), home.sin()], dim=-1), persistent=False)
+        query_grid = BevGrid(grid.x_min, grid.x_max, grid.y_min, grid.y_max, grid.resolution * query_downsample)
+        cells = torch.as_tensor(query_grid.cell_centres(), dtype=torch.float32).reshape(-1, 2)
+        self.register_buffer("query_home", horizontal_unit(cells), persistent=False)  # [Xq*Yq, 2]
+
+    # ------------------------------------------------------------------ options
+
+    def set_azimuth_bias_scale(self, s: float) -> None:
+        """Multiply the azimuth bias by s (a callback fades it from 1 to 0)."""
+        if not 0.0 <= s <= 1.0:
+            raise ValueError(f"azimuth bias scale must be in [0, 1], got {s}")
+        self.azimuth_bias_scale = float(s)
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters() if p.requires_grad)
+
+    def _azimuth_bias(self, directions: torch.Tensor) -> torch.Tensor | None:
+        """kappa * s * cos(azimuth(direction) - home_j): directions [..., L, 2] -> [..., N, L]."""
+        if not self.azimuth_bias_on or self.azimuth_bias_scale == 0.0:
+            return None
+        return (self.azimuth_kappa * self.azimuth_bias_scale) * (self.latent_home @ directions.transpose(-1, -2))
+
+    # ------------------------------------------------------------------ forward
+
+    def _check_inputs(self, images, intrinsics, cam_to_ego) -> None:
+        if images.ndim != 5 or images.shape[2] != 3:
+            raise ValueError(f"images must be [B, C, 3, H, W], got {list(images.shape)}")
+        b, c, _, h, w = images.shape
+        if self.num_cameras is not None and c != self.num_cameras:
+            raise ValueError(f"images has {c} cameras but the model was built for num_cameras={self.num_cameras}")
+        if self.image_size is not None and (h, w) != self.image_size:
+            raise ValueError(
+                f"images are {h} x {w} (H x W) but the model was built for image_size={list(self.image_size)}"
+            )
+        for key, t, tail in (("intrinsics", intrinsics, (3, 3)), ("cam_to_ego", cam_to_ego, (4, 4))):
+            if tuple(t.shape) != (b, c, *tail):
+                raise ValueError(f"{key} must be {[b, c, *tail]} to match images {list(images.shape)}, got {list(t.shape)}")
+
+    def forward(self, images, intrinsics, cam_to_ego, return_attention: bool = False):
+        self._check_inputs(images, intrinsics, cam_to_ego)
+        b, c = images.shape[:2]
+
+        feats = self.encoder(images.flatten(0, 1))  # [B*C, c, h, w]
+        h, w = feats.shape[-2:]
+        feats = feats.view(b, c, -1, h, w).permute(0, 1, 3, 4, 2).reshape(b, c * h * w, -1)  # [B, C*h*w, c]
+        stride = self.encoder.stride
+        raw = self.input_embedding(intrinsics, cam_to_ego, feat_hw=(h, w), stride=stride)  # [B, C, h, w, r]
+        rays = self.mlp_ray(raw).reshape(b, c * h * w, -1)  # [B, C*h*w, d]
+        tokens = torch.cat([feats, rays], dim=-1)  # [B, C*h*w, c + d]
+
+        input_bias = None
+        if self.azimuth_bias_on:
+            dirs = ray_directions(intrinsics, cam_to_ego, h, w, stride).reshape(b, c * h * w, 3)
+            input_bias = self._azimuth_bias(horizontal_unit(dirs))  # [B, N, C*h*w]
+            input_bias = None if input_bias is None else input_bias.unsqueeze(1)  # heads axis
+
+        latents = self.latents.unsqueeze(0).expand(b, -1, -1)  # [B, N, M]
+        out = self.encoder_block(latents, tokens, input_bias, return_attention)
+        latents, input_attention = out if return_attention else (out, None)
+        for block in self.self_blocks:
+            latents = block(latents)
+
+        queries = self.mlp_bev(self.query_embedding())  # [Xq*Yq, p]
+        xq, yq = self.query_shape
+        if queries.shape[0] != xq * yq:
+            raise ValueError(f"query embedding gives {queries.shape[0]} queries, the grid needs {xq} x {yq}")
+        queries = queries.unsqueeze(0).expand(b, -1, -1)  # [B, Xq*Yq, p]
+        decoder_bias = self._azimuth_bias(self.query_home)  # [N, Xq*Yq] or None
+        decoder_bias = None if decoder_bias is None else decoder_bias.transpose(0, 1)  # [Xq*Yq, N]
+        out = self.decoder_block(queries, latents, decoder_bias, return_attention)
+        bev, decoder_attention = out if return_attention else (out, None)
+
+        bev = bev.transpose(1, 2).reshape(b, -1, xq, yq)  # [B, p, Xq, Yq]
+        if (xq, yq) != self.grid.shape:
+            bev = F.interpolate(bev, size=self.grid.shape, mode="bilinear", align_corners=False)
+        logits = self.bev_cnn(bev)  # [B, T, X, Y]
+        if return_attention:
+            return logits, {"input": input_attention, "decoder": decoder_attention}
+        return logits
