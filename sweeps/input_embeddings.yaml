@@ -1,0 +1,15 @@
+# @package _global_
+# Paper Table 2 (left) + the supplementary PETR row, paper scale: nuScenes Setting 2, vis > 0 %.
+#   python src/train.py -m sweep=input_embeddings data.dataroot=/path/to/nuscenes launcher=slurm
+#   python src/report.py multirun/input_embeddings
+# Paper: rays 35.4; rays + cam idx + Fourier 34.4; cam idx + Fourier 32.3; Fourier 30.5; PETR 34.8.
+sweep_name: input_embeddings
+
+hydra:
+  sweep:
+    dir: multirun/${sweep_name}
+  sweeper:
+    params:
+      experiment: paper_setting2_vis0
+      input_emb: rays,rays_cam_idx_fourier,cam_idx_fourier,fourier,petr
+      seed: 0,1,2

@@ -1,0 +1,14 @@
+# @package _global_
+# Paper Fig. 3, paper scale: sensitivity to the self-attention layers L (nuScenes Setting 2, vis > 0 %).
+#   python src/train.py -m sweep=sensitivity_L data.dataroot=/path/to/nuscenes launcher=slurm
+# Paper: no clear trend in L. The figure gives no numbers; the values below span its range.
+sweep_name: sensitivity_L
+
+hydra:
+  sweep:
+    dir: multirun/${sweep_name}
+  sweeper:
+    params:
+      experiment: paper_setting2_vis0
+      latents.L: 2,4,6,8
+      seed: 0,1,2

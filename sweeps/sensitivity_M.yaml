@@ -1,0 +1,14 @@
+# @package _global_
+# Paper Fig. 3, paper scale: sensitivity to the latent width M (nuScenes Setting 2, vis > 0 %).
+#   python src/train.py -m sweep=sensitivity_M data.dataroot=/path/to/nuscenes launcher=slurm
+# Paper: no clear trend in M. The figure gives no numbers; the values below span its range.
+sweep_name: sensitivity_M
+
+hydra:
+  sweep:
+    dir: multirun/${sweep_name}
+  sweeper:
+    params:
+      experiment: paper_setting2_vis0
+      latents.M: 128,256,512
+      seed: 0,1,2

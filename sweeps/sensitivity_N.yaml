@@ -1,0 +1,14 @@
+# @package _global_
+# Paper Fig. 3, paper scale: sensitivity to the number of latents N (nuScenes Setting 2, vis > 0 %).
+#   python src/train.py -m sweep=sensitivity_N data.dataroot=/path/to/nuscenes launcher=slurm
+# Paper: IoU rises with N; N=512 needs 32 GB GPUs. The figure gives no numbers; the values below span its range.
+sweep_name: sensitivity_N
+
+hydra:
+  sweep:
+    dir: multirun/${sweep_name}
+  sweeper:
+    params:
+      experiment: paper_setting2_vis0
+      latents.N: 64,128,256,512
+      seed: 0,1,2

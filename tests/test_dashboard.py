@@ -1,0 +1,114 @@
+"""W&B workspace views are built without network and read only keys the training logs."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import wandb_workspaces.reports.v2 as wr
+from omegaconf import OmegaConf
+
+from lara.analysis import dashboard
+from lara.analysis.dashboard import (
+    ABLATIONS,
+    DashboardOffline,
+    ablation_for,
+    build_workspace,
+    check_online,
+    dashboard_metrics,
+    known_sweeps,
+    panel_metric_keys,
+)
+from lara.training.metrics import IMAGE_KEY, LOGGED_METRICS, band_name
+
+REPO = Path(__file__).resolve().parents[1]
+SWEEPS = REPO / "sweeps"
+BANDS = [tuple(b) for b in OmegaConf.load(REPO / "conf" / "train.yaml").metrics.distance_bands]
+
+
+def band_keys(split: str) -> set[str]:
+    return {f"{split}/{band_name(lo, hi)}" for lo, hi in BANDS}
+
+
+def test_dashboard_reads_only_logged_metrics():
+    logged = set(LOGGED_METRICS) | band_keys("val")
+    assert set(dashboard_metrics(BANDS)) <= logged
+    # The headline metrics are all on the dashboard.
+    assert {"val/iou", "val/iou_vis40", "test/iou", "train/loss"} <= set(dashboard_metrics(BANDS))
+
+
+@pytest.mark.parametrize("sweep", known_sweeps())
+def test_workspace_sections_and_panel_keys(sweep):
+    workspace = build_workspace(sweep, entity="someone", project="lara-lab", distance_bands=BANDS)
+    names = [s.name for s in workspace.sections]
+    assert len(names) == 5 and all(n.startswith(f"{sweep}: ") for n in names)
+    assert any("IoU during training" in n for n in names) and any("parallel coordinates" in n for n in names)
+    assert panel_metric_keys(workspace) == set(LOGGED_METRICS) | band_keys("val") | {IMAGE_KEY}
+    panels = [p for s in workspace.sections for p in s.panels]
+    key = ablation_for(sweep).key
+    # Curves and bars group runs by the swept key (mean over seeds).
+    for panel in panels:
+        if isinstance(panel, (wr.LinePlot, wr.BarPlot)):
+            assert panel.groupby.name == key and panel.groupby_aggfunc == "mean"
+    assert sum(isinstance(p, wr.ParallelCoordinatesPlot) for p in panels) == 1
+    assert any(isinstance(p, wr.MediaBrowser) and p.media_keys == [IMAGE_KEY] for p in panels)
+    # Only this sweep's runs: W&B group = sweep name.
+    spec = workspace._to_model().model_dump(by_alias=True, exclude_none=True)
+    runset = spec["spec"]["section"]["runSets"][0]
+    assert runset["filters"]["filters"][0]["key"] == {"section": "run", "name": "group"}
+    assert runset["filters"]["filters"][0]["value"] == sweep
+
+
+def test_numeric_sweeps_get_a_scatter_against_the_key():
+    panels = [p for s in build_workspace("sensitivity_N", "e", "p").sections for p in s.panels]
+    scatter = [p for p in panels if isinstance(p, wr.ScatterPlot)]
+    assert len(scatter) == 1 and scatter[0].x.name == "config.latents.N"
+    categorical = [p for s in build_workspace("input_embeddings", "e", "p").sections for p in s.panels]
+    assert not any(isinstance(p, wr.ScatterPlot) for p in categorical)
+
+
+def test_every_sweep_file_has_a_dashboard_and_back():
+    files = {p.stem for p in SWEEPS.glob("*.yaml")}
+    assert files == set(known_sweeps())
+    assert set(ABLATIONS) <= files
+
+
+def test_unknown_sweep_is_refused_by_name():
+    with pytest.raises(ValueError, match="'latents_K'.*input_embeddings"):
+        ablation_for("latents_K")
+
+
+def test_offline_fails_fast_with_the_sync_hint(monkeypatch):
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    with pytest.raises(DashboardOffline, match="wandb sync"):
+        check_online()
+    monkeypatch.delenv("WANDB_MODE")
+    monkeypatch.delenv("WANDB_API_KEY", raising=False)
+    monkeypatch.setenv("HOME", "/nonexistent")  # no ~/.netrc
+    with pytest.raises(DashboardOffline, match="wandb login"):
+        check_online()
+
+
+def test_unreachable_server_fails_fast(monkeypatch):
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    monkeypatch.setenv("WANDB_API_KEY", "x" * 40)
+    monkeypatch.setenv("WANDB_BASE_URL", "http://127.0.0.1:9")  # discard port: nothing listens
+    with pytest.raises(DashboardOffline, match="cannot reach"):
+        dashboard.save_workspaces(["input_embeddings"], "e", "p")
+
+
+def test_cli_offline_exits_2_with_a_clear_message():
+    env = {"PATH": "/usr/bin:/bin", "WANDB_MODE": "offline", "HOME": "/nonexistent"}
+    result = subprocess.run([sys.executable, str(REPO / "src" / "dashboard.py"), "--entity", "me",
+                             "--sweep", "query_embeddings"], capture_output=True, text=True, env=env)
+    assert result.returncode == 2
+    assert "dashboard: WANDB_MODE=offline" in result.stderr and "wandb sync" in result.stderr
+
+
+def test_cli_dry_run_prints_the_view_without_network():
+    env = {"PATH": "/usr/bin:/bin", "WANDB_MODE": "offline", "HOME": "/nonexistent"}
+    result = subprocess.run([sys.executable, str(REPO / "src" / "dashboard.py"), "--entity", "me",
+                             "--sweep", "sensitivity_L_cpu", "--dry-run"], capture_output=True, text=True,
+                            env=env, check=True)
+    assert '"displayName": "LaRa ablation: sensitivity_L_cpu"' in result.stdout
+    assert "config.value.latents.L" in result.stdout
