@@ -10,7 +10,6 @@ from omegaconf import OmegaConf
 
 from lara.analysis import dashboard
 from lara.analysis.dashboard import (
-    ABLATIONS,
     DashboardOffline,
     ablation_for,
     build_workspace,
@@ -67,15 +66,26 @@ def test_numeric_sweeps_get_a_scatter_against_the_key():
     assert not any(isinstance(p, wr.ScatterPlot) for p in categorical)
 
 
-def test_every_sweep_file_has_a_dashboard_and_back():
-    files = {p.stem for p in SWEEPS.glob("*.yaml")}
-    assert files == set(known_sweeps())
-    assert set(ABLATIONS) <= files
+def test_swept_key_is_read_from_the_sweep_file():
+    # Config groups are logged under `choices`, plain keys under `config` (lara.training.build).
+    assert ablation_for("input_embeddings").key == "choices.input_emb"
+    assert ablation_for("query_embeddings_cpu").key == "choices.query"
+    assert ablation_for("settings_visibility").key == "choices.experiment"
+    assert ablation_for("settings_visibility_cpu").key == "config.data.min_visibility"
+    n = ablation_for("sensitivity_N_cpu")
+    assert n.key == "config.latents.N" and n.numeric
+    assert len(known_sweeps()) == 12
 
 
 def test_unknown_sweep_is_refused_by_name():
     with pytest.raises(ValueError, match="'latents_K'.*input_embeddings"):
         ablation_for("latents_K")
+
+
+def test_sweep_file_with_two_swept_keys_is_refused(tmp_path):
+    (tmp_path / "two.yaml").write_text("hydra: {sweeper: {params: {latents.N: '1,2', latents.M: '3,4', seed: '0,1'}}}")
+    with pytest.raises(ValueError, match="exactly one key.*latents.M"):
+        ablation_for("two", sweeps_dir=tmp_path)
 
 
 def test_offline_fails_fast_with_the_sync_hint(monkeypatch):

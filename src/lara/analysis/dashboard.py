@@ -19,13 +19,30 @@ import netrc
 import os
 import socket
 from dataclasses import dataclass
+from pathlib import Path
 from urllib.parse import urlparse
 
 import wandb_workspaces.reports.v2 as wr
 import wandb_workspaces.workspaces as ws
+from omegaconf import OmegaConf
 from wandb_workspaces import expr
 
 from lara.training.metrics import IMAGE_KEY, band_name
+
+
+REPO = Path(__file__).resolve().parents[3]
+SWEEPS_DIR = REPO / "sweeps"
+CONF_DIR = REPO / "conf"
+SEED_KEY = "seed"
+LABELS = {
+    "experiment": "setting and visibility",
+    "input_emb": "input embedding",
+    "query": "query embedding",
+    "latents.N": "number of latents N",
+    "latents.M": "latent width M",
+    "latents.L": "self-attention layers L",
+    "data.min_visibility": "minimum visibility token",
+}
 
 
 @dataclass(frozen=True)
@@ -35,36 +52,28 @@ class Ablation:
     numeric: bool  # N, M, L: ordered values
 
 
-# Sweep name (as in sweeps/<name>.yaml, CPU twins end in `_cpu`) -> what it varies.
-ABLATIONS: dict[str, Ablation] = {
-    "settings_visibility": Ablation("choices.experiment", "setting and visibility", False),
-    "input_embeddings": Ablation("choices.input_emb", "input embedding", False),
-    "query_embeddings": Ablation("choices.query", "query embedding", False),
-    "sensitivity_N": Ablation("config.latents.N", "number of latents N", True),
-    "sensitivity_M": Ablation("config.latents.M", "latent width M", True),
-    "sensitivity_L": Ablation("config.latents.L", "self-attention layers L", True),
-}
-CPU_SUFFIX = "_cpu"
-# The CPU twin of Table 1 cannot use the nuScenes experiment bundles: it sweeps the grid and the
-# SimScenes visibility rule instead (see sweeps/settings_visibility_cpu.yaml).
-CPU_OVERRIDES: dict[str, Ablation] = {
-    "settings_visibility": Ablation("choices.grid", "grid (setting)", False),
-}
-SEED_KEY = "config.seed"
+def known_sweeps(sweeps_dir: Path = SWEEPS_DIR) -> list[str]:
+    return sorted(p.stem for p in Path(sweeps_dir).glob("*.yaml"))
 
 
-def ablation_for(sweep: str) -> Ablation:
-    base = sweep.removesuffix(CPU_SUFFIX)
-    if base not in ABLATIONS:
-        known = ", ".join(sorted(ABLATIONS)) + f" (and their {CPU_SUFFIX} twins)"
-        raise ValueError(f"unknown sweep {sweep!r}: known sweeps are {known}")
-    if sweep.endswith(CPU_SUFFIX) and base in CPU_OVERRIDES:
-        return CPU_OVERRIDES[base]
-    return ABLATIONS[base]
+def ablation_for(sweep: str, sweeps_dir: Path = SWEEPS_DIR) -> Ablation:
+    """What a sweep varies, read from its file in sweeps/ (the one source of the grid).
 
-
-def known_sweeps() -> list[str]:
-    return [name + suffix for name in ABLATIONS for suffix in ("", CPU_SUFFIX)]
+    A config group (input_emb=rays) is found in the W&B config under `choices`, a plain key
+    (latents.N=64) under `config`, as lara.training.build logs them.
+    """
+    path = Path(sweeps_dir) / f"{sweep}.yaml"
+    if not path.exists():
+        raise ValueError(f"unknown sweep {sweep!r}: no {path} (known sweeps: {', '.join(known_sweeps(sweeps_dir))})")
+    params = OmegaConf.load(path).hydra.sweeper.params
+    swept = {k: str(v).split(",") for k, v in params.items() if k != SEED_KEY and len(str(v).split(",")) > 1}
+    if len(swept) != 1:
+        raise ValueError(f"{path}: hydra.sweeper.params must sweep exactly one key besides {SEED_KEY}, "
+                         f"got {sorted(swept)}")
+    (key, values), = swept.items()
+    in_wandb = f"choices.{key}" if (CONF_DIR / key).is_dir() else f"config.{key}"
+    numeric = all(v.strip().lstrip("-").isdigit() for v in values) and key.startswith("latents.")
+    return Ablation(in_wandb, LABELS.get(key, key), numeric)
 
 
 def iou_metrics(split: str = "val", distance_bands=((0, 10), (10, 20), (20, 36))) -> list[str]:
@@ -116,7 +125,7 @@ def build_workspace(sweep: str, entity: str, project: str,
                     columns=[
                         wr.ParallelCoordinatesPlotColumn(metric=wr.Config(ablation.key),
                                                          display_name=ablation.label),
-                        wr.ParallelCoordinatesPlotColumn(metric=wr.Config(SEED_KEY), display_name="seed"),
+                        wr.ParallelCoordinatesPlotColumn(metric=wr.Config(f"config.{SEED_KEY}"), display_name="seed"),
                         wr.ParallelCoordinatesPlotColumn(metric=wr.SummaryMetric("val/iou")),
                         wr.ParallelCoordinatesPlotColumn(metric=wr.SummaryMetric("val/iou_vis40")),
                     ],

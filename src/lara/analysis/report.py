@@ -32,6 +32,10 @@ PAPER_IOU: dict[tuple[str, str], float] = {
     ("experiment", "paper_setting2_vis0"): 35.4,
     ("experiment", "paper_setting1_vis40"): 41.4,
     ("experiment", "paper_setting2_vis40"): 38.9,
+    # Its CPU twin sweeps only the visibility rule (token >= 1: vis > 0 %, >= 2: vis > 40 %);
+    # the Setting 2 numbers are the closest paper counterpart.
+    ("data.min_visibility", "1"): 35.4,
+    ("data.min_visibility", "2"): 38.9,
     # Table 2 left: input geometry embedding (Setting 2, vis > 0); PETR from the supplementary.
     ("input_emb", "rays"): 35.4,
     ("input_emb", "rays_cam_idx_fourier"): 34.4,
