@@ -1,0 +1,214 @@
+"""Sweep files, launchers and fault-tolerant sweeps, end to end on tiny CPU runs."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import nbformat
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.utils import instantiate
+from nbclient import NotebookClient
+from omegaconf import OmegaConf
+
+from lara.analysis.report import load_runs, summarise, write_report
+
+REPO = Path(__file__).resolve().parents[1]
+CONF = REPO / "conf"
+SWEEPS = sorted((REPO / "sweeps").glob("*.yaml"))
+CPU_SWEEPS = [p for p in SWEEPS if p.stem.endswith("_cpu")]
+PAPER_SWEEPS = [p for p in SWEEPS if not p.stem.endswith("_cpu")]
+CPU_BUDGET_MIN = 110  # each CPU-scale sweep must finish in about 2 h on a 2-core machine
+
+
+def grid_of(path: Path) -> dict[str, list[str]]:
+    params = OmegaConf.load(path).hydra.sweeper.params
+    return {k: [v.strip() for v in str(vals).split(",")] for k, vals in params.items()}
+
+
+def compose_train(overrides: list[str]):
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        cfg = compose("train", overrides=overrides, return_hydra_config=True)
+    HydraConfig.instance().set_config(cfg)
+    return cfg
+
+
+# ---- the sweep files -------------------------------------------------------------------------
+
+@pytest.mark.parametrize("path", SWEEPS, ids=lambda p: p.stem)
+def test_sweep_file_is_a_seeded_grid_in_a_stable_dir(path):
+    cfg = OmegaConf.load(path)
+    assert cfg.sweep_name == path.stem
+    # A stable dir (no timestamp): re-running the same sweep finds and skips its finished points.
+    assert cfg.hydra.sweep.dir == f"multirun/{path.stem}"
+    grid = grid_of(path)
+    assert len(grid["seed"]) >= 2, "seeds are a swept key"
+    assert sum(len(v) > 1 for k, v in grid.items() if k != "seed") == 1, "one ablation factor per sweep"
+
+
+@pytest.mark.parametrize("path", PAPER_SWEEPS, ids=lambda p: p.stem)
+def test_paper_sweeps_use_the_paper_experiments(path):
+    experiments = grid_of(path)["experiment"]
+    assert all(e.startswith("paper_setting") and (CONF / "experiment" / f"{e}.yaml").exists() for e in experiments)
+    assert len(grid_of(path)["seed"]) >= 3
+
+
+@pytest.mark.parametrize("path", CPU_SWEEPS, ids=lambda p: p.stem)
+def test_cpu_sweeps_fit_the_two_hour_budget(path):
+    cfg = OmegaConf.load(path)
+    points = 1
+    for values in grid_of(path).values():
+        points *= len(values)
+    assert "experiment" not in grid_of(path), "CPU twins run the SimScenes default, not a nuScenes bundle"
+    assert cfg.max_minutes * points <= CPU_BUDGET_MIN, f"{path.name}: {points} points x {cfg.max_minutes} min"
+    paper_twin = path.with_name(path.stem.removesuffix("_cpu") + ".yaml")
+    assert paper_twin.exists()
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=lambda p: p.stem)
+def test_wandb_sweep_matches_the_hydra_grid(path):
+    spec = yaml.safe_load((path.parent / "wandb" / path.name).read_text())
+    assert spec["method"] == "grid" and spec["metric"] == {"name": "val/iou", "goal": "maximize"}
+    assert {k: [str(v) for v in p["values"]] for k, p in spec["parameters"].items()} == grid_of(path)
+    assert f"sweep={path.stem}" in spec["command"] and "${args_no_hyphens}" in spec["command"]
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=lambda p: p.stem)
+def test_every_sweep_point_composes(path):
+    grid = grid_of(path)
+    first = [f"{k}={v[0]}" for k, v in grid.items()]
+    last = [f"{k}={v[-1]}" for k, v in grid.items()]
+    for point in (first, last):
+        cfg = compose_train([f"sweep={path.stem}", *point])
+        assert cfg.sweep_name == path.stem
+        assert str(cfg.hydra.sweep.dir) == f"multirun/{path.stem}"
+
+
+# ---- launchers -------------------------------------------------------------------------------
+
+def test_slurm_launcher_writes_one_ddp_job_per_point(tmp_path, monkeypatch):
+    """Dry run: the real hydra-submitit launcher and submitit's sbatch text, without sbatch."""
+    import submitit
+    from submitit.slurm.slurm import SlurmExecutor
+
+    scripts = []
+
+    class DryRunExecutor(submitit.AutoExecutor):
+        def map_array(self, fn, *iterables):
+            n = len(iterables[0])
+            scripts.append((n, self._executor._make_submission_file_text(self._executor._submitit_command_str, "0")))
+
+            class Done:
+                def results(self):
+                    return ["not run"]
+
+            return [Done() for _ in range(n)]
+
+    monkeypatch.setattr(SlurmExecutor, "affinity", classmethod(lambda cls: 1))  # no srun on this machine
+    monkeypatch.setattr(submitit, "AutoExecutor", DryRunExecutor)
+    cfg = compose_train(["launcher=slurm", "trainer.devices=4", "hydra.launcher.nodes=2",
+                         "hydra.launcher.partition=gpu", "hydra.launcher.timeout_min=600",
+                         f"hydra.sweep.dir={tmp_path}"])
+    # Lightning's side of the job: DDP over devices x nodes.
+    assert cfg.trainer.strategy == "ddp" and cfg.trainer.devices == 4 and cfg.trainer.num_nodes == 2
+    launcher = instantiate(cfg.hydra.launcher)
+    launcher.setup(hydra_context=None, task_function=None, config=cfg)
+    results = launcher.launch([["latents.N=64"], ["latents.N=128"]], initial_job_idx=0)
+    assert results == ["not run", "not run"]
+    (n, script), = scripts
+    assert n == 2  # one array task per sweep point
+    for line in ("#SBATCH --ntasks-per-node=4", "#SBATCH --gpus-per-node=4", "#SBATCH --nodes=2",
+                 "#SBATCH --partition=gpu", "#SBATCH --time=600", f"#SBATCH --output={tmp_path}/.submitit/"):
+        assert line in script, f"{line!r} not in the sbatch script:\n{script}"
+    assert "srun" in script and "submitit.core._submit" in script
+
+
+def test_joblib_launcher_config():
+    cfg = compose_train(["launcher=joblib"])
+    assert cfg.hydra.launcher._target_.endswith("JoblibLauncher") and cfg.hydra.launcher.n_jobs == 2
+
+
+# ---- end to end on tiny runs -----------------------------------------------------------------
+
+def train(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
+    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="disabled", HYDRA_FULL_ERROR="1")
+    return subprocess.run([sys.executable, str(REPO / "src" / "train.py"), "-m", "experiment=tiny", *args],
+                          cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def metrics_of(sweep_dir: Path) -> dict[str, dict]:
+    return {p.parent.name: json.loads(p.read_text()) for p in sweep_dir.glob("*/metrics.json")}
+
+
+@pytest.fixture(scope="module")
+def tiny_sweep(tmp_path_factory):
+    """A 2-point sweep whose second point fails on purpose (fail_for_test=true)."""
+    sweep_dir = tmp_path_factory.mktemp("multirun") / "tiny"
+    result = train("fail_for_test=false,true", f"hydra.sweep.dir={sweep_dir}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    return sweep_dir
+
+
+def test_failing_point_is_recorded_and_the_sweep_goes_on(tiny_sweep):
+    metrics = metrics_of(tiny_sweep)
+    # Output dirs are the points' overrides: distinct per point, stable across re-runs.
+    assert set(metrics) == {"fail_for_test=false", "fail_for_test=true"}
+    assert metrics["fail_for_test=false"]["status"] == "ok"
+    failed = metrics["fail_for_test=true"]
+    assert failed["status"] == "failed" and failed["error"].startswith("RuntimeError: fail_for_test")
+
+
+def test_report_of_the_tiny_sweep(tiny_sweep, tmp_path):
+    out = write_report(tiny_sweep, tmp_path)
+    rows = {r.label: r for r in out["summary"].rows}
+    assert rows["false"].n_ok == 1 and rows["true"].n_failed == 1 and rows["true"].n_ok == 0
+    text = out["markdown"].read_text()
+    assert "### Failed runs" in text and "RuntimeError: fail_for_test" in text
+    assert out["plot"].read_bytes()[:4] == b"\x89PNG"
+    assert out["csv"].read_text().splitlines()[0].startswith("fail_for_test,iou_mean")
+
+
+def test_rerun_fills_in_only_the_missing_point(tiny_sweep, tmp_path):
+    import shutil
+
+    sweep_dir = tmp_path / "tiny"
+    shutil.copytree(tiny_sweep, sweep_dir)
+    shutil.rmtree(sweep_dir / "fail_for_test=true")  # as if that point never ran
+    ok_before = (sweep_dir / "fail_for_test=false" / "metrics.json").read_text()
+    result = train("fail_for_test=false,true", f"hydra.sweep.dir={sweep_dir}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    # The finished point was skipped (its record is byte for byte the old one), the missing one ran.
+    assert (sweep_dir / "fail_for_test=false" / "metrics.json").read_text() == ok_before
+    assert metrics_of(sweep_dir)["fail_for_test=true"]["status"] == "failed"
+    assert len(load_runs(sweep_dir)) == 2
+
+
+def test_joblib_runs_two_points_in_parallel(tmp_path):
+    sweep_dir = tmp_path / "joblib"
+    result = train("launcher=joblib", "hydra.launcher.n_jobs=2", "seed=0,1", f"hydra.sweep.dir={sweep_dir}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    spans = []
+    for job in sorted(sweep_dir.glob("seed=*")):
+        assert json.loads((job / "metrics.json").read_text())["status"] == "ok"
+        # Start: Hydra writes the job's config before the task runs; end: the final metrics.json.
+        spans.append(((job / ".hydra" / "config.yaml").stat().st_mtime, (job / "metrics.json").stat().st_mtime))
+    (start_a, end_a), (start_b, end_b) = spans
+    assert start_a < end_b and start_b < end_a, f"the two points did not overlap in time: {spans}"
+
+
+def test_notebook_executes_on_the_tiny_sweep(tiny_sweep, tmp_path, monkeypatch):
+    notebook = nbformat.read(REPO / "notebooks" / "ablation_results.ipynb", as_version=4)
+    monkeypatch.setenv("LARA_SWEEP_DIRS", str(tiny_sweep))
+    monkeypatch.setenv("LARA_REPORT_DIR", str(tmp_path / "reports"))
+    NotebookClient(notebook, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    outputs = "".join(o.get("text", "") + str(o.get("data", {}).get("text/markdown", ""))
+                      for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs)
+    assert "fail_for_test" in outputs and "RuntimeError: fail_for_test" in outputs
+    assert (tmp_path / "reports" / "tiny" / "report.png").exists()
+    assert summarise(load_runs(tiny_sweep)).num_runs == 2
