@@ -212,6 +212,11 @@ def prepare(
             f"no keyframe of {tables.tables_dir} has LIDAR_TOP and all of {header['cameras']} "
             f"({skipped} skipped): is sample_data.json complete?"
         )
+    # A missing image would only surface mid-training: check them all now (6 stats per keyframe).
+    for rec in records:
+        for cam in rec.cameras.values():
+            if not (tables.dataroot / cam.filename).is_file():
+                raise FileNotFoundError(f"camera image of keyframe {rec.token} is missing: {tables.dataroot / cam.filename}")
     # Group by map so each (large) map is decoded once.
     records.sort(key=lambda r: (r.map_filename or "", r.location, r.timestamp))
 
