@@ -86,7 +86,7 @@ def test_corrupt_and_truncated_jpegs_name_the_file(root, tmp_path):
     cam = next(c for c in ds.records[0]["cameras"] if c["channel"] == "CAM_FRONT")
     good = (FIXTURE / cam["filename"]).read_bytes()
     for name, data in (("garbage.jpg", b"\xff\xd8" + os.urandom(5000) + b"\xff\xd9"), ("truncated.jpg", good[: len(good) // 2])):
-        broken = root / "samples" / "CAM_FRONT_BROKEN" / name
+        broken = root / "broken" / name  # not under samples/: that is a link into ../shared
         broken.parent.mkdir(exist_ok=True)
         broken.write_bytes(data)
         cam["filename"] = str(broken.relative_to(root))
