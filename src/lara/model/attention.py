@@ -63,6 +63,8 @@ class MultiHeadAttention(nn.Module):
         return_attention: bool = False,
     ):
         q, k, v = self._split(self.to_q(x)), self._split(self.to_k(context)), self._split(self.to_v(context))
+        if bias is not None:
+            bias = bias.to(q.dtype)  # under autocast q is bf16/fp16; SDPA kernels want the mask to match
         weights = None
         if return_attention:
             weights = attention_weights(q, k, bias)  # [B, H, Lq, Lk]
