@@ -1,0 +1,55 @@
+"""`data=nuscenes` through the training entry point, and the nuScenes experiment configs."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from hydra.utils import instantiate
+
+from conftest import REPO, compose
+from test_nuscenes_fixture import make_dataroot
+
+
+@pytest.mark.parametrize("grid, shape", [("setting1", (400, 200)), ("setting2", (200, 200))])
+def test_one_lara_training_step_runs_through_data_nuscenes_on_the_real_fixture(grid, shape, tmp_path):
+    root = make_dataroot(tmp_path / "nuscenes")
+    cmd = [
+        sys.executable, str(REPO / "src" / "train.py"), "experiment=nuscenes_mini_smoke", f"grid={grid}",
+        f"data.dataroot={root}", "data.splits.val=[scene-0061]",  # the fixture's only complete keyframe
+        "data.batch_size=1", "trainer.fast_dev_run=1", "run_test=false",
+    ]
+    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="disabled")
+    out = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    (metrics,) = list(tmp_path.glob("outputs/*/*/metrics.json"))
+    record = json.loads(metrics.read_text())
+    assert record["status"] == "ok" and record["global_step"] == 1
+    # The cache was built on the way (auto_prepare), for this grid.
+    (index,) = list(root.glob("lara_cache/v1.0-mini/*/index.json"))
+    header = json.loads(index.read_text())["header"]
+    assert (header["version"], header["grid"]["resolution"]) == ("v1.0-mini", 0.25 if grid == "setting1" else 0.5)
+
+
+@pytest.mark.parametrize(
+    "experiment, grid_shape, min_visibility, tasks",
+    [
+        ("paper_setting2_vis0", (200, 200), 1, ("vehicle",)),
+        ("paper_setting1_vis40", (400, 200), 2, ("vehicle",)),
+        ("paper_setting2_vis40", (200, 200), 2, ("vehicle",)),
+        ("nuscenes_drivable", (200, 200), 1, ("drivable",)),
+        ("nuscenes_mini_smoke", (200, 200), 1, ("vehicle",)),
+    ],
+)
+def test_nuscenes_experiments_build_their_datamodule(experiment, grid_shape, min_visibility, tasks, tmp_path):
+    root = make_dataroot(tmp_path / "nuscenes")
+    (root / "v1.0-trainval").symlink_to(root / "v1.0-mini")  # only the folder must exist to build
+    cfg = compose([f"experiment={experiment}", f"data.dataroot={root}"])
+    dm = instantiate(cfg.data, _convert_="all")
+    assert (dm.grid.shape, dm.min_visibility, dm.tasks) == (grid_shape, min_visibility, tasks)
+    assert dm.image_size == ((112, 240) if experiment == "nuscenes_mini_smoke" else (224, 480))
+    assert dm.version == ("v1.0-mini" if experiment == "nuscenes_mini_smoke" else "v1.0-trainval")
+    assert len(dm.split_scenes["train"]) == (8 if experiment == "nuscenes_mini_smoke" else 700)
