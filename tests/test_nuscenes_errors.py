@@ -83,13 +83,13 @@ def test_corrupt_and_truncated_jpegs_name_the_file(root, tmp_path):
     dm.prepare_cache(progress=False)
     ds = dm.dataset("train")
     # Point the one record's CAM_FRONT at a broken copy, as a bad download would leave it.
-    cam = next(c for c in ds.records[0]["cameras"] if c["channel"] == "CAM_FRONT")
-    good = (FIXTURE / cam["filename"]).read_bytes()
+    front = ds.cameras.index("CAM_FRONT")
+    good = (FIXTURE / ds.filenames[0][front]).read_bytes()
     for name, data in (("garbage.jpg", b"\xff\xd8" + os.urandom(5000) + b"\xff\xd9"), ("truncated.jpg", good[: len(good) // 2])):
         broken = root / "broken" / name  # not under samples/: that is a link into ../shared
         broken.parent.mkdir(exist_ok=True)
         broken.write_bytes(data)
-        cam["filename"] = str(broken.relative_to(root))
+        ds.filenames[0][front] = str(broken.relative_to(root))
         with pytest.raises(ValueError, match=name):
             ds[0]
 
