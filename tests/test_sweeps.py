@@ -158,16 +158,16 @@ def tiny_sweep(tmp_path_factory):
 def test_failing_point_is_recorded_and_the_sweep_goes_on(tiny_sweep):
     metrics = metrics_of(tiny_sweep)
     # Output dirs are the points' overrides: distinct per point, stable across re-runs.
-    assert set(metrics) == {"fail_for_test=false", "fail_for_test=true"}
-    assert metrics["fail_for_test=false"]["status"] == "ok"
-    failed = metrics["fail_for_test=true"]
+    assert set(metrics) == {"experiment=tiny,fail_for_test=False", "experiment=tiny,fail_for_test=True"}
+    assert metrics["experiment=tiny,fail_for_test=False"]["status"] == "ok"
+    failed = metrics["experiment=tiny,fail_for_test=True"]
     assert failed["status"] == "failed" and failed["error"].startswith("RuntimeError: fail_for_test")
 
 
 def test_report_of_the_tiny_sweep(tiny_sweep, tmp_path):
     out = write_report(tiny_sweep, tmp_path)
     rows = {r.label: r for r in out["summary"].rows}
-    assert rows["false"].n_ok == 1 and rows["true"].n_failed == 1 and rows["true"].n_ok == 0
+    assert rows["False"].n_ok == 1 and rows["True"].n_failed == 1 and rows["True"].n_ok == 0
     text = out["markdown"].read_text()
     assert "### Failed runs" in text and "RuntimeError: fail_for_test" in text
     assert out["plot"].read_bytes()[:4] == b"\x89PNG"
@@ -179,13 +179,14 @@ def test_rerun_fills_in_only_the_missing_point(tiny_sweep, tmp_path):
 
     sweep_dir = tmp_path / "tiny"
     shutil.copytree(tiny_sweep, sweep_dir)
-    shutil.rmtree(sweep_dir / "fail_for_test=true")  # as if that point never ran
-    ok_before = (sweep_dir / "fail_for_test=false" / "metrics.json").read_text()
+    shutil.rmtree(sweep_dir / "experiment=tiny,fail_for_test=True")  # as if that point never ran
+    ok_before = (sweep_dir / "experiment=tiny,fail_for_test=False" / "metrics.json").read_text()
     result = train("fail_for_test=false,true", f"hydra.sweep.dir={sweep_dir}")
     assert result.returncode == 0, result.stderr[-3000:]
     # The finished point was skipped (its record is byte for byte the old one), the missing one ran.
-    assert (sweep_dir / "fail_for_test=false" / "metrics.json").read_text() == ok_before
-    assert metrics_of(sweep_dir)["fail_for_test=true"]["status"] == "failed"
+    assert (sweep_dir / "experiment=tiny,fail_for_test=False" / "metrics.json").read_text() == ok_before
+    assert metrics_of(sweep_dir)["experiment=tiny,fail_for_test=True"]["status"] == "failed"
+    assert "skipping" in result.stderr + result.stdout
     assert len(load_runs(sweep_dir)) == 2
 
 
@@ -194,7 +195,9 @@ def test_joblib_runs_two_points_in_parallel(tmp_path):
     result = train("launcher=joblib", "hydra.launcher.n_jobs=2", "seed=0,1", f"hydra.sweep.dir={sweep_dir}")
     assert result.returncode == 0, result.stderr[-3000:]
     spans = []
-    for job in sorted(sweep_dir.glob("seed=*")):
+    jobs = sorted(sweep_dir.glob("*seed=*"))
+    assert len(jobs) == 2
+    for job in jobs:
         assert json.loads((job / "metrics.json").read_text())["status"] == "ok"
         # Start: Hydra writes the job's config before the task runs; end: the final metrics.json.
         spans.append(((job / ".hydra" / "config.yaml").stat().st_mtime, (job / "metrics.json").stat().st_mtime))
