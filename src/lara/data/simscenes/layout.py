@@ -206,10 +206,10 @@ class Placer:
         return centres, np.linalg.norm(quads - centres[:, None], axis=2).max(axis=1)
 
     @staticmethod
-    def _hits(quad, quads, centres, radii) -> bool:
+    def _hits(quad, radius, quads, centres, radii) -> bool:
         # Bounding circles first: the exact test runs only on the few quads nearby.
-        c, r = quad.mean(axis=0), np.linalg.norm(quad - quad.mean(axis=0), axis=1).max()
-        near = np.linalg.norm(centres - c, axis=1) < radii + r
+        cx, cy = quad.mean(axis=0)
+        near = np.hypot(centres[:, 0] - cx, centres[:, 1] - cy) < radii + radius
         return bool(near.any() and quads_overlap(quad, quads[near]).any())
 
     def reserve(self, quad):
@@ -220,13 +220,18 @@ class Placer:
         self.radii = np.concatenate([self.radii, radius])
 
     def try_place(self, center, length, width, yaw, margin=0.3, off_road=False, limit_range=True) -> bool:
-        if limit_range and np.linalg.norm(np.asarray(center) - self.ego) > self.range:
-            return False
-        quad = box_footprint(center, length + 2 * margin, width + 2 * margin, yaw)
-        if self._hits(quad, self.placed, self.centres, self.radii):
+        if limit_range and math.hypot(center[0] - self.ego[0], center[1] - self.ego[1]) > self.range:
             return False
         footprint = box_footprint(center, length, width, yaw)
-        if off_road and self._hits(footprint, self.road, self.road_centres, self.road_radii):
+        half_diagonal = 0.5 * math.hypot(length, width)
+        if margin:
+            quad = box_footprint(center, length + 2 * margin, width + 2 * margin, yaw)
+            radius = 0.5 * math.hypot(length + 2 * margin, width + 2 * margin)
+        else:
+            quad, radius = footprint, half_diagonal
+        if self._hits(quad, radius, self.placed, self.centres, self.radii):
+            return False
+        if off_road and self._hits(footprint, half_diagonal, self.road, self.road_centres, self.road_radii):
             return False
         self.reserve(footprint)
         return True
@@ -342,12 +347,19 @@ def generate_world(rng: np.random.Generator, options: SceneOptions = SceneOption
     def near_s(road: Road) -> float:
         return closest_s[next(i for i, r in enumerate(roads) if r is road)] + float(rng.uniform(-1.0, 1.0)) * options.placement_range
 
+    def place(count: int, candidate, attempts: int = 4) -> None:
+        """Try `candidate()` -> (cls, centre, yaw, size, add kwargs) until `count` are placed."""
+        placed = 0
+        for _ in range(count * attempts):
+            if placed >= count:
+                break
+            cls, centre, yaw, size, kw = candidate()
+            placed += add(cls, centre, yaw, size, **kw)
+
     classes, weights = zip(*VEHICLE_MIX.items())
     weights = np.asarray(weights) / np.sum(weights)
-    n_vehicles = _count(rng, options.vehicles)
-    for _ in range(n_vehicles * 6):
-        if sum(o.vehicle for o in objects) >= n_vehicles:
-            break
+
+    def vehicle():
         cls = classes[rng.choice(len(classes), p=weights)]
         size = sample_size(cls, rng)
         road = roads[rng.integers(len(roads))]
@@ -368,48 +380,46 @@ def generate_world(rng: np.random.Generator, options: SceneOptions = SceneOption
                 lateral, flip = (lane + 0.5) * lw, math.pi
             (x, y), heading = road.at(s, lateral + rng.normal(0.0, 0.25))
             heading += flip + rng.normal(0.0, 0.04)
-        add(cls, (x, y), heading, size)
+        return cls, (x, y), heading, size, {}
+
+    place(_count(rng, options.vehicles), vehicle, attempts=6)
     for (x, y), heading in lot_slots:
         add("car", (x, y), heading, sample_size("car", rng), margin=0.2, limit_range=False)
 
-    def sidewalk_point(road: Road, frac_lo=0.1, frac_hi=0.9):
-        side = 1 if rng.random() < 0.5 else -1
-        edge = road.left_edge if side > 0 else road.right_edge
-        lateral = side * (edge + road.sidewalk * rng.uniform(frac_lo, frac_hi))
-        return road.at(near_s(road), lateral), side
+    def on_sidewalk(cls, frac_lo, frac_hi, margin, turn=0.0):
+        def candidate():
+            road = roads[rng.integers(len(roads))]
+            side = 1 if rng.random() < 0.5 else -1
+            edge = road.left_edge if side > 0 else road.right_edge
+            (x, y), heading = road.at(near_s(road), side * (edge + road.sidewalk * rng.uniform(frac_lo, frac_hi)))
+            return cls, (x, y), heading + rng.uniform(-turn, turn), sample_size(cls, rng), {"margin": margin}
+        return candidate
 
-    for _ in range(_count(rng, options.pedestrians) * 3):
-        if sum(o.cls == "pedestrian" for o in objects) >= options.pedestrians[1]:
-            break
-        road = roads[rng.integers(len(roads))]
-        ((x, y), heading), _ = sidewalk_point(road)
-        add("pedestrian", (x, y), heading + rng.uniform(-math.pi, math.pi), sample_size("pedestrian", rng), margin=0.2)
-    for cls, bounds in (("barrier", options.barriers), ("traffic_cone", options.cones)):
-        for _ in range(_count(rng, bounds)):  # at the road edge, as around works
+    def at_road_edge(cls):  # as around road works
+        def candidate():
             road = roads[rng.integers(len(roads))]
             side = 1 if rng.random() < 0.5 else -1
             edge = road.left_edge if side > 0 else road.right_edge
             (x, y), heading = road.at(near_s(road), side * (edge - rng.uniform(0.3, 1.5)))
-            size = sample_size(cls, rng)
-            add(cls, (x, y), heading + (math.pi / 2 if cls == "barrier" and rng.random() < 0.3 else 0.0), size,
-                margin=0.1)
-    for cls, bounds, lo, hi in (("pole", options.poles, 0.05, 0.2), ("tree", options.trees, 0.5, 0.9)):
-        for _ in range(_count(rng, bounds) * 2):
-            road = roads[rng.integers(len(roads))]
-            ((x, y), heading), _ = sidewalk_point(road, lo, hi)
-            size = sample_size(cls, rng)
-            if cls == "tree":  # the crown may overhang: only the trunk must be on the sidewalk
-                add(cls, (x, y), heading, size, margin=-min(size[0], size[1]) * 0.3)
-            else:
-                add(cls, (x, y), heading, size, margin=0.05)
-    for _ in range(_count(rng, options.buildings) * 3):
+            turn = math.pi / 2 if cls == "barrier" and rng.random() < 0.3 else 0.0
+            return cls, (x, y), heading + turn, sample_size(cls, rng), {"margin": 0.1}
+        return candidate
+
+    def building():
         road = roads[rng.integers(len(roads))]
         side = 1 if rng.random() < 0.5 else -1
         edge = road.left_edge if side > 0 else road.right_edge
         size = sample_size("building", rng)
         setback = rng.uniform(1.0, 10.0)
         (x, y), heading = road.at(near_s(road), side * (edge + road.sidewalk + setback + size[1] / 2))
-        add("building", (x, y), heading, size, margin=0.5, off_road=True, limit_range=False)
+        return "building", (x, y), heading, size, {"margin": 0.5, "off_road": True, "limit_range": False}
+
+    place(_count(rng, options.pedestrians), on_sidewalk("pedestrian", 0.1, 0.9, 0.2, math.pi))
+    place(_count(rng, options.barriers), at_road_edge("barrier"))
+    place(_count(rng, options.cones), at_road_edge("traffic_cone"))
+    place(_count(rng, options.poles), on_sidewalk("pole", 0.05, 0.2, 0.05))
+    place(_count(rng, options.trees), on_sidewalk("tree", 0.5, 0.9, 0.0))
+    place(_count(rng, options.buildings), building)
 
     name, lighting = _lighting(rng, options)
     scene = Scene(
