@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 
 import numpy as np
 import pytest
@@ -60,20 +59,9 @@ def test_missing_table_names_the_file(root):
     assert not (module(root).cache_dir / "index.json").exists()
 
 
-def test_missing_image_is_found_by_prepare_and_named(tmp_path):
-    root = tmp_path / "nuscenes"
-    root.mkdir()
-    shutil.copytree(FIXTURE / "v1.0-mini", root / "v1.0-mini")
-    os.chmod(root / "v1.0-mini", 0o755)
-    (root / "v1.0-mini" / "sample_annotation.json").write_text("[]")
-    missing = None
-    for cam in sorted((FIXTURE / "samples").iterdir()):
-        (root / "samples" / cam.name).mkdir(parents=True)
-        for f in cam.iterdir():
-            if missing is None and cam.name == "CAM_BACK" and "n015" in f.name:
-                missing = root / "samples" / cam.name / f.name  # not linked
-                continue
-            (root / "samples" / cam.name / f.name).symlink_to(f)
+def test_missing_image_is_found_by_prepare_and_named(root):
+    missing = next(root.glob("samples/CAM_BACK/n015*.jpg"))
+    missing.unlink()
     with pytest.raises(FileNotFoundError, match=re.escape(f"missing: {missing}")):
         module(root).prepare_cache(progress=False)
 
@@ -86,7 +74,7 @@ def test_corrupt_and_truncated_jpegs_name_the_file(root, tmp_path):
     front = ds.cameras.index("CAM_FRONT")
     good = (FIXTURE / ds.filenames[0][front]).read_bytes()
     for name, data in (("garbage.jpg", b"\xff\xd8" + os.urandom(5000) + b"\xff\xd9"), ("truncated.jpg", good[: len(good) // 2])):
-        broken = root / "broken" / name  # not under samples/: that is a link into ../shared
+        broken = root / "samples" / "CAM_FRONT" / name
         broken.parent.mkdir(exist_ok=True)
         broken.write_bytes(data)
         ds.filenames[0][front] = str(broken.relative_to(root))

@@ -35,8 +35,13 @@ def make_dataroot(root: Path) -> Path:
     for f in tables.iterdir():
         f.chmod(0o644)
     (tables / "sample_annotation.json").write_text("[]")
-    for name in ("samples", "maps"):
-        (root / name).symlink_to(FIXTURE / name)
+    # Real folders of per-file links: a test may add files here without touching ../shared.
+    for f in FIXTURE.glob("samples/*/*"):
+        (root / f.relative_to(FIXTURE)).parent.mkdir(parents=True, exist_ok=True)
+        (root / f.relative_to(FIXTURE)).symlink_to(f)
+    (root / "maps").mkdir()
+    for f in FIXTURE.glob("maps/*.png"):
+        (root / "maps" / f.name).symlink_to(f)
     return root
 
 
