@@ -17,7 +17,7 @@ def visibility_tokens(rendering: Rendering) -> np.ndarray:
     """nuScenes token (1..4) per object: visible / unoccluded pixels over all cameras.
 
     An object with no pixel in any image (hidden, out of view, or too small) gets token 1.
-    Only meaningful for vehicles (the renderer counts unoccluded pixels for vehicles only).
+    Only meaningful for the objects the renderer counted unoccluded pixels for (vehicles by default).
     """
     tokens = np.ones(len(rendering.visible_pixels), dtype=np.uint8)
     for k, (seen, full) in enumerate(zip(rendering.visible_pixels, rendering.unoccluded_pixels)):

@@ -140,6 +140,15 @@ class Road:
         a, b = p + n * lat_a, p + n * lat_b
         return [np.stack([a[i], a[i + 1], b[i + 1], b[i]]) for i in range(len(ss) - 1)]
 
+    def project(self, xy) -> float:
+        """Arc length of the centreline point closest to xy."""
+        a, b = self.points[:-1], self.points[1:]
+        ab = b - a
+        t = np.clip(((np.asarray(xy) - a) * ab).sum(1) / (ab * ab).sum(1), 0.0, 1.0)
+        dist = np.linalg.norm(a + ab * t[:, None] - xy, axis=1)
+        i = int(np.argmin(dist))
+        return float(self.s[i] + t[i] * (self.s[i + 1] - self.s[i]))
+
     def pieces(self, lat_a: float, lat_b: float, s0: np.ndarray, s1: np.ndarray) -> list:
         """One chord quad [4, 2] per interval [s0, s1] (short intervals: dashes, line pieces)."""
         pa, _, na = self.frame(s0)
@@ -434,7 +443,8 @@ def generate_world(rng: np.random.Generator, options: SceneOptions = SceneOption
     centre, _, normal = main.frame(main.s)
     c, s = math.cos(eyaw), math.sin(eyaw)
     lane_pts = (centre + normal * ego_lat - [ex, ey]) @ np.array([[c, s], [-s, c]]).T  # ego frame
-    return World(scene=scene.transformed(ex, ey, eyaw), ego_lane=Road(lane_pts, 1, 1, lw), ego_s=float(ego_s))
+    lane = Road(lane_pts, 1, 1, lw)
+    return World(scene=scene.transformed(ex, ey, eyaw), ego_lane=lane, ego_s=lane.project([0.0, 0.0]))
 
 
 def _markings(rng, roads: list) -> list:

@@ -34,7 +34,7 @@ class Rendering:
     images: np.ndarray  # [C, H, W, 3] uint8 RGB
     ids: np.ndarray  # [C, H, W] int32: object index + 1; 0 = ground or sky
     visible_pixels: np.ndarray  # [N] pixels of each object in the images, over all cameras
-    unoccluded_pixels: np.ndarray  # [N] pixels it would cover if nothing hid it (vehicles only; 0 else)
+    unoccluded_pixels: np.ndarray  # [N] pixels it would cover if nothing hid it (vehicles, or all if asked)
 
 
 def _planes(k: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -139,10 +139,12 @@ def render(
     image_hw: tuple[int, int],
     rng: np.random.Generator | None = None,
     lighting=None,
+    count_all: bool = False,
 ) -> Rendering:
     """Render a scene (ego frame) into C cameras: intrinsics [C, 3, 3], cam_to_ego [C, 4, 4].
 
     `rng` drives the ground grain and sensor noise; None renders noise-free images.
+    Unoccluded pixels are counted for vehicles, or for every object with `count_all`.
     """
     if isinstance(scene, Scene):
         lighting = scene.lighting
@@ -195,7 +197,7 @@ def render(
             poly = polys[kept[n]]
             cv2.fillConvexPoly(buffer, poly, int(1 + g + f), shift=SHIFT)
             obj = int(compiled.face_object[f])
-            if compiled.vehicle[obj]:
+            if count_all or compiled.vehicle[obj]:
                 per_object.setdefault(obj, []).append(poly)
 
         ids[c] = object_lut[buffer]
