@@ -156,3 +156,17 @@ def test_five_camera_rig_and_a_camera_subset():
     raised, nominal = make(rig="raised", calibration_jitter=False), make(calibration_jitter=False)
     dz = raised[0]["cam_to_ego"][:, 2, 3] - nominal[0]["cam_to_ego"][:, 2, 3]
     assert torch.allclose(dz, torch.full((6,), 0.6))
+
+
+def test_mosaic_plots_forward_up_and_left_on_the_left(tmp_path):
+    from lara.data.simscenes.mosaic import bev_to_image, main
+
+    ds = make()
+    ahead_left = ds.render_scene(one_object_scene(SceneObject("car", (15.0, 10.0), 0.0, (4.0, 2.0, 1.6))))
+    rows, cols = np.nonzero(bev_to_image(ahead_left["vehicle"]))
+    assert rows.max() < 50 and cols.max() < 50  # top-left quadrant of the 100 x 100 picture
+    out = tmp_path / "m.png"
+    main([str(out), "--image-size", "56", "120", "--small", str(tmp_path / "s.png")])
+    import cv2
+
+    assert cv2.imread(str(out)).shape[0] == 112 and cv2.imread(str(tmp_path / "s.png")).shape[1] == 900

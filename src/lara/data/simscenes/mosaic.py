@@ -84,7 +84,7 @@ def main(argv=None) -> None:
     parser.add_argument("--split", default="train")
     parser.add_argument("--rig", default="nuscenes")
     parser.add_argument("--image-size", type=int, nargs=2, default=(224, 480), metavar=("H", "W"))
-    parser.add_argument("--small", type=Path, default=None, help="also write a small copy (900 px wide)")
+    parser.add_argument("--small", type=Path, default=None, help="also write a small copy (900 px wide, 32 levels per channel) for the README")
     args = parser.parse_args(argv)
     ds = SimScenes(split=args.split, num_samples=args.index + 1, seed=args.seed, image_size=args.image_size,
                    tasks=("vehicle", "drivable"), rig=args.rig)
@@ -95,6 +95,7 @@ def main(argv=None) -> None:
     if args.small is not None:
         scale = 900 / mosaic.shape[1]
         small = cv2.resize(mosaic, (900, int(round(mosaic.shape[0] * scale))), interpolation=cv2.INTER_AREA)
+        small = (small // 8) * 8 + 4  # 32 levels per channel: the PNG stays small (< 150 KB) despite the noise
         cv2.imwrite(str(args.small), cv2.cvtColor(small, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
         print(f"wrote {args.small} ({small.shape[1]} x {small.shape[0]})")
 
