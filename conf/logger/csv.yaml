@@ -1,0 +1,2 @@
+# metrics.csv in the run directory; no account needed.
+kind: csv

@@ -1,0 +1,74 @@
+# LaRa lab: the training config. `python src/train.py` trains the CPU demo on SimScenes.
+# Every group below is swappable from the command line, e.g. input_emb=plucker query=fourier.
+defaults:
+  - data: simscenes
+  - grid: cpu
+  - encoder: cpu
+  - input_emb: rays
+  - query: coords_radial
+  - trainer: default
+  - logger: wandb
+  - launcher: basic
+  - _self_
+  - experiment: null
+  - sweep: null
+
+name: lara                 # run name (W&B run name, summary table title)
+sweep_name: null           # set by sweep files: W&B group and multirun folder
+seed: 0
+max_minutes: null          # wall-clock budget for fit (null: none); training stops cleanly and validates
+run_test: true             # evaluate the best checkpoint on the test split after fit
+ckpt_path: null            # resume training from this Lightning checkpoint
+resume_finished: true      # in a sweep, skip a point whose output dir already has status ok
+fail_for_test: false       # tests: raise right after setup to exercise the failure path
+matmul_precision: high     # torch.set_float32_matmul_precision (TF32 on Ampere+ GPUs)
+
+embed_dim: 128             # MLP_ray width (paper: 128)
+latents:
+  N: 64                    # number of latents
+  M: 128                   # latent width
+  L: 2                     # self-attention layers
+  cross_heads: 1           # input cross-attention heads (paper: 32)
+  self_heads: 4            # self-attention heads (paper: 16)
+  init_std: 1.0            # latent init N(0, std) clamped to [-2, 2] (paper: 0.02)
+  mlp_ratio: 1.0           # MLP hidden width / d_model (official code: 1)
+decoder:
+  heads: 4                 # decoder cross-attention heads (paper: 16)
+  residual: true           # residual decoder cross-attention (paper: false)
+  query_dim: 128           # MLP_bev width = BEV feature channels (paper: 256)
+  query_downsample: 2      # queries on a grid q times coarser, upsampled before the BEV CNN (paper: 1)
+  bev_cnn_width: 32        # BEV CNN stem width (paper/LSS: 64)
+azimuth_bias:
+  kappa: 8.0               # 0 = off (paper); see README "Trainability options"
+  learned: false           # learn kappa
+  fade_steps: 0            # >0: scale the bias from 1 to 0 over this many steps
+
+optim:
+  lr: 1.0e-3
+  weight_decay: 1.0e-5
+  pos_weight: 2.13         # BCE positive weight (from Lift-Splat)
+scheduler:
+  name: constant           # constant | step (official: StepLR 20 epochs, 0.1)
+  warmup_steps: 100
+  step_size_epochs: 20
+  gamma: 0.1
+
+metrics:
+  distance_bands: [[0, 10], [10, 20], [20, 36]]   # metres from the ego origin
+
+callbacks:
+  image_every_n_val: 2     # log a cameras + GT + prediction image every n validations (W&B)
+
+hydra:
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S_%f}
+  sweep:
+    dir: multirun/${oc.select:sweep_name,adhoc}/${now:%Y-%m-%d_%H-%M-%S_%f}
+    subdir: ${hydra:job.override_dirname}
+  job:
+    config:
+      override_dirname:
+        exclude_keys: [sweep, launcher, hydra.sweep.dir, data.dataroot, logger.mode, hydra.launcher.partition]
+  job_logging:
+    root:
+      level: INFO

@@ -1,0 +1,15 @@
+"""Evaluate a checkpoint: `python src/eval.py ckpt_path=<file> [data=...] [eval.drop_cameras=[CAM_BACK]]`."""
+
+import hydra
+from omegaconf import DictConfig
+
+
+@hydra.main(config_path="../conf", config_name="eval", version_base="1.3")
+def main(cfg: DictConfig):
+    from lara.training.run import evaluate
+
+    evaluate(cfg)
+
+
+if __name__ == "__main__":
+    main()

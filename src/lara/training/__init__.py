@@ -1,0 +1,1 @@
+"""Training: the LightningModule, metrics, callbacks, builders and the run entry points."""

@@ -1,0 +1,147 @@
+"""One LightningModule for every LaRa variant: loss, optimiser, schedule, IoU metrics."""
+
+from __future__ import annotations
+
+import math
+
+import lightning as L
+import torch
+from torch import nn
+
+from lara.geometry import BevGrid
+from lara.training.metrics import BevIoU
+
+
+class NonFiniteLossError(FloatingPointError):
+    pass
+
+
+class BevSegmentationModule(L.LightningModule):
+    """Trains a BEV segmentation model (LaRa) with BCE-with-logits.
+
+    model: nn.Module mapping (images, intrinsics, cam_to_ego) -> logits [B, T, X, Y].
+    """
+
+    def __init__(
+        self,
+        *,
+        model: nn.Module,
+        tasks,
+        grid: BevGrid,
+        pos_weight: float = 2.13,
+        lr: float = 5e-4,
+        weight_decay: float = 1e-7,
+        scheduler: str = "constant",
+        warmup_steps: int = 0,
+        step_size_epochs: int = 20,
+        gamma: float = 0.1,
+        distance_bands=(),
+        azimuth_fade_steps: int = 0,
+    ):
+        super().__init__()
+        if scheduler not in ("constant", "step"):
+            raise ValueError(f"scheduler.name must be 'constant' or 'step', got {scheduler!r}")
+        self.model = model
+        self.tasks = tuple(tasks)
+        self.lr, self.weight_decay = float(lr), float(weight_decay)
+        self.scheduler_name, self.warmup_steps = scheduler, int(warmup_steps)
+        self.step_size_epochs, self.gamma = int(step_size_epochs), float(gamma)
+        self.azimuth_fade_steps = int(azimuth_fade_steps)
+        self.register_buffer("pos_weight", torch.tensor([float(pos_weight)]), persistent=False)
+        distances = torch.from_numpy(grid.distances())
+        self.metrics = nn.ModuleDict(
+            {split: BevIoU(self.tasks, distances, distance_bands) for split in ("val", "test")}
+        )
+        self.history: list[dict] = []  # every validation's metrics, for metrics.json
+        self.last_test: dict | None = None
+
+    def forward(self, batch):
+        return self.model(batch["images"], batch["intrinsics"], batch["cam_to_ego"])
+
+    def loss(self, logits, bev):
+        return nn.functional.binary_cross_entropy_with_logits(logits, bev, pos_weight=self.pos_weight)
+
+    # ------------------------------------------------------------------ steps
+
+    def training_step(self, batch, batch_idx):
+        if self.azimuth_fade_steps > 0 and hasattr(self.model, "set_azimuth_bias_scale"):
+            self.model.set_azimuth_bias_scale(max(0.0, 1.0 - self.global_step / self.azimuth_fade_steps))
+        logits = self(batch)
+        loss = self.loss(logits, batch["bev"])
+        if not torch.isfinite(loss):
+            raise NonFiniteLossError(
+                f"non-finite training loss ({loss.item()}) at step {self.global_step}: stopping; "
+                "the last good checkpoint is kept in the run's checkpoints/ folder (last.ckpt)"
+            )
+        bsz = batch["bev"].shape[0]
+        self.log("train/loss", loss, prog_bar=True, batch_size=bsz)
+        with torch.no_grad():
+            self._log_separation(logits, batch["bev"], "train", bsz)
+        return loss
+
+    def _log_separation(self, logits, bev, split, bsz):
+        """Mean predicted probability inside minus outside the targets: rises before IoU does."""
+        probs = torch.sigmoid(logits.detach().float())
+        pos = bev > 0.5
+        if pos.any() and (~pos).any():
+            self.log(f"{split}/prob_gap", probs[pos].mean() - probs[~pos].mean(), batch_size=bsz)
+
+    def _eval_step(self, batch, split):
+        logits = self(batch)
+        bsz = batch["bev"].shape[0]
+        self.log(f"{split}/loss", self.loss(logits, batch["bev"]), sync_dist=True, batch_size=bsz)
+        self._log_separation(logits, batch["bev"], split, bsz)
+        self.metrics[split].update(logits, batch["bev"], batch["visibility"])
+        return logits
+
+    def validation_step(self, batch, batch_idx):
+        return self._eval_step(batch, "val")
+
+    def test_step(self, batch, batch_idx):
+        return self._eval_step(batch, "test")
+
+    def _eval_epoch_end(self, split):
+        values = self.metrics[split].compute()  # summed over DDP processes by torchmetrics
+        self.metrics[split].reset()
+        logged = {f"{split}/{k}": v for k, v in values.items()}
+        for key, value in logged.items():
+            self.log(key, value, prog_bar=key == f"{split}/iou", sync_dist=False, rank_zero_only=False)
+        return logged
+
+    def on_validation_epoch_end(self):
+        logged = self._eval_epoch_end("val")
+        if not self.trainer.sanity_checking:
+            self.history.append({**logged, "epoch": self.current_epoch, "step": self.global_step})
+
+    def on_test_epoch_end(self):
+        self.last_test = self._eval_epoch_end("test")
+
+    # ------------------------------------------------------------------ optimiser
+
+    def configure_optimizers(self):
+        opt = torch.optim.AdamW(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
+
+        def factor(step: int) -> float:
+            # One LambdaLR, stepped per batch: linear warm-up, then constant or the official
+            # StepLR (x gamma every step_size_epochs epochs). Two chained schedulers would
+            # overwrite each other's learning rate.
+            f = min(1.0, (step + 1) / self.warmup_steps) if self.warmup_steps > 0 else 1.0
+            if self.scheduler_name == "step":
+                f *= self.gamma ** (self.current_epoch // self.step_size_epochs)
+            return f
+
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
+        return [opt], [{"scheduler": sched, "interval": "step"}]
+
+    def on_save_checkpoint(self, checkpoint):
+        # The resolved config travels with the weights, so eval.py rebuilds the same model.
+        checkpoint["lara_config"] = getattr(self, "run_config", None)
+        checkpoint["lara_choices"] = getattr(self, "run_choices", None)
+        checkpoint["lara_history"] = self.history
+
+    def on_load_checkpoint(self, checkpoint):
+        self.history = list(checkpoint.get("lara_history", []))
+
+    def best_val(self, key: str = "val/iou") -> dict | None:
+        finite = [h for h in self.history if not math.isnan(h.get(key, math.nan))]
+        return max(finite, key=lambda h: h[key]) if finite else None

@@ -1,0 +1,286 @@
+"""Entry points behind src/train.py and src/eval.py: one run, its metrics.json, its summary.
+
+A run never loses its outcome: metrics.json is written with status "running" at the start and
+"ok" or "failed" (with the error) at the end. In a Hydra multirun a failed point returns
+normally so the sweep goes on; a single run re-raises.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+import traceback
+from pathlib import Path
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.utilities import rank_zero_only
+from omegaconf import DictConfig, OmegaConf
+
+from lara.training.build import build_datamodule, build_logger, build_module, trainer_kwargs
+from lara.training.callbacks import BevExampleImages
+
+log = logging.getLogger(__name__)
+
+HPARAM_KEYS = (
+    "latents.N", "latents.M", "latents.L", "seed", "azimuth_bias.kappa", "latents.init_std",
+    "decoder.residual", "data.min_visibility",
+)
+
+
+# ----------------------------------------------------------------------------- hydra context
+
+
+def hydra_context() -> tuple[Path, dict, list[str], bool]:
+    """(output dir, group choices, overrides, is_multirun) of the current Hydra job."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    if not HydraConfig.initialized():
+        return Path.cwd(), {}, [], False
+    hc = HydraConfig.get()
+    choices = {k: v for k, v in hc.runtime.choices.items() if not k.startswith("hydra/")}
+    return Path(hc.runtime.output_dir), choices, list(hc.overrides.task), hc.mode == RunMode.MULTIRUN
+
+
+def select(cfg, key):
+    return OmegaConf.select(cfg, key, default=None)
+
+
+def write_json(path: Path, record: dict) -> None:
+    """Atomic write: a crash never leaves a half-written metrics.json."""
+    if rank_zero_only.rank != 0:
+        return
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(record, indent=2, default=str))
+    os.replace(tmp, path)
+
+
+def read_json(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def check_checkpoint(path) -> Path:
+    """A missing or unreadable checkpoint is named before any work starts."""
+    p = Path(str(path)).expanduser()
+    if not p.is_file():
+        raise FileNotFoundError(f"ckpt_path: no checkpoint file at {p}")
+    try:
+        ckpt = torch.load(p, map_location="cpu", weights_only=False)
+    except Exception as e:  # corrupt, truncated or not a torch file
+        raise ValueError(f"ckpt_path: {p} is not a readable checkpoint ({type(e).__name__}: {e})") from e
+    if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
+        raise ValueError(f"ckpt_path: {p} is not a Lightning checkpoint (no state_dict)")
+    return p
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def train(cfg: DictConfig) -> dict:
+    output_dir, choices, overrides, multirun = hydra_context()
+    output_dir.mkdir(parents=True, exist_ok=True)
+    metrics_path = output_dir / "metrics.json"
+    previous = read_json(metrics_path)
+    if multirun and cfg.resume_finished and previous and previous.get("status") == "ok":
+        log.info("skipping %s: it already finished (status ok); resume_finished=false reruns it", output_dir)
+        return previous
+
+    record = {
+        "status": "running",
+        "error": None,
+        "overrides": overrides,
+        "sweep_name": cfg.sweep_name,
+        "choices": {k: choices.get(k) for k in ("data", "grid", "encoder", "input_emb", "query", "experiment", "trainer")},
+        "hparams": {k: select(cfg, k) for k in HPARAM_KEYS},
+        "best": None,
+        "final": None,
+        "test": None,
+        "num_params": None,
+        "train_samples_per_s": None,
+        "wall_time_s": None,
+        "global_step": 0,
+        "epochs": 0,
+        "output_dir": str(output_dir.resolve()),
+    }
+    write_json(metrics_path, record)
+    start = time.time()
+    try:
+        record.update(_fit(cfg, output_dir, choices, record))
+        record["status"] = "ok"
+    except BaseException as e:  # noqa: BLE001 - recorded, then re-raised or returned
+        record["status"] = "failed"
+        record["error"] = f"{type(e).__name__}: {e}\n{traceback.format_exc()}"
+        record["wall_time_s"] = time.time() - start
+        write_json(metrics_path, record)
+        log.error("run failed: %s (recorded in %s)", e, metrics_path)
+        if multirun and isinstance(e, Exception):
+            return record
+        raise
+    finally:
+        _finish_wandb()
+    record["wall_time_s"] = time.time() - start
+    write_json(metrics_path, record)
+    if rank_zero_only.rank == 0:
+        print_summary(record, title=f"{cfg.name}: {output_dir}")
+    return record
+
+
+def _finish_wandb():
+    try:
+        import wandb
+
+        if wandb.run is not None:
+            wandb.finish()
+    except Exception:  # noqa: BLE001 - wandb missing or already closed
+        pass
+
+
+def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: dict) -> dict:
+    L.seed_everything(int(cfg.seed), workers=True)
+    torch.set_float32_matmul_precision(cfg.matmul_precision)
+    ckpt_path = check_checkpoint(cfg.ckpt_path) if cfg.ckpt_path else None
+    dm = build_datamodule(cfg)
+    if cfg.fail_for_test:
+        raise RuntimeError("fail_for_test")
+    module = build_module(cfg, dm)
+    module.run_config = OmegaConf.to_container(cfg, resolve=True)
+    module.run_choices = choices
+    record["num_params"] = sum(p.numel() for p in module.model.parameters())
+
+    checkpoint = ModelCheckpoint(
+        dirpath=str(output_dir / "checkpoints"),
+        filename="best-{epoch}-{step}",
+        monitor="val/iou",
+        mode="max",
+        save_last=True,
+    )
+    callbacks = [checkpoint, BevExampleImages(dm.cameras, cfg.callbacks.image_every_n_val)]
+    logger = build_logger(cfg, output_dir, choices)
+    kwargs = trainer_kwargs(cfg)
+    if cfg.max_minutes:
+        kwargs["max_time"] = {"minutes": float(cfg.max_minutes)}
+    trainer = L.Trainer(**kwargs, logger=logger, callbacks=callbacks, default_root_dir=str(output_dir))
+
+    fit_start = time.time()
+    trainer.fit(module, datamodule=dm, ckpt_path=str(ckpt_path) if ckpt_path else None, weights_only=False)
+    fit_time = time.time() - fit_start
+    # A time budget can stop mid-epoch: validate the final weights so "final" is the end state.
+    if not trainer.fast_dev_run and (not module.history or module.history[-1]["step"] != trainer.global_step):
+        trainer.validate(module, datamodule=dm, verbose=False)
+
+    out = {
+        "global_step": int(trainer.global_step),
+        "epochs": int(trainer.current_epoch),
+        "train_samples_per_s": trainer.global_step * dm.batch_size * trainer.world_size / max(fit_time, 1e-9),
+        "fit_time_s": fit_time,
+        "final": _clean(module.history[-1]) if module.history else None,
+        "best": _clean(module.best_val()) if module.best_val() else None,
+        "checkpoint_best": checkpoint.best_model_path or None,
+        "checkpoint_last": checkpoint.last_model_path or None,
+    }
+    if cfg.run_test and not trainer.fast_dev_run:
+        best = checkpoint.best_model_path or None
+        trainer.test(module, datamodule=dm, ckpt_path=best, verbose=False, weights_only=False)
+        out["test"] = _clean(module.last_test)
+    return out
+
+
+def _clean(d: dict | None) -> dict | None:
+    if d is None:
+        return None
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+
+def evaluate(cfg: DictConfig) -> dict:
+    """Evaluate a checkpoint on a split; the model and (unless overridden) the data come from the
+    config stored in the checkpoint. Writes metrics.json in the eval output dir."""
+    from lara.training.perturb import PerturbedRig
+
+    output_dir, choices, overrides, _ = hydra_context()
+    output_dir.mkdir(parents=True, exist_ok=True)
+    ckpt_path = check_checkpoint(cfg.ckpt_path)
+    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+    train_cfg = ckpt.get("lara_config")
+    if not train_cfg:
+        raise ValueError(f"ckpt_path: {ckpt_path} has no lara_config (not written by src/train.py)")
+    run_cfg = OmegaConf.create(train_cfg)
+    if cfg.get("grid") is not None:
+        run_cfg.grid = cfg.grid
+    if cfg.get("data") is not None:
+        run_cfg.data = cfg.data  # replaces, not merges: another dataset has other keys
+        run_cfg.data.grid = run_cfg.grid
+    run_cfg.trainer = cfg.trainer
+    split = cfg.split
+    if split not in ("val", "test"):
+        raise ValueError(f"split must be val or test, got {split!r}")
+
+    L.seed_everything(int(run_cfg.seed), workers=True)
+    dm = build_datamodule(run_cfg)
+    module = build_module(run_cfg, dm)
+    missing, unexpected = module.load_state_dict(ckpt["state_dict"], strict=False)
+    if missing or unexpected:
+        raise ValueError(f"ckpt_path: {ckpt_path} does not match the model: missing {missing[:5]}, unexpected {unexpected[:5]}")
+    drop, noise = list(cfg.eval.drop_cameras), float(cfg.eval.extrinsic_noise_deg)
+    if drop or noise:
+        dm.prepare_data()
+        dm.setup("test" if split == "test" else "validate")
+        wrapped = PerturbedRig(dm.dataset(split), dm.cameras, drop=drop, noise_deg=noise, seed=cfg.eval.noise_seed)
+        dm.datasets[split] = wrapped
+        if drop:
+            module.model.num_cameras = len(wrapped.cameras)
+    trainer = L.Trainer(**trainer_kwargs(run_cfg), logger=False, default_root_dir=str(output_dir))
+    start = time.time()
+    if split == "test":
+        trainer.test(module, datamodule=dm, verbose=False)
+        values = module.last_test
+    else:
+        trainer.validate(module, datamodule=dm, verbose=False)
+        values = module.history[-1] if module.history else None
+    record = {
+        "status": "ok",
+        "checkpoint": str(ckpt_path),
+        "split": split,
+        "overrides": overrides,
+        "drop_cameras": drop,
+        "extrinsic_noise_deg": noise,
+        split: _clean(values),
+        "wall_time_s": time.time() - start,
+        "output_dir": str(output_dir.resolve()),
+    }
+    write_json(output_dir / "metrics.json", record)
+    print_summary({"status": "ok", split: values}, title=f"eval {ckpt_path.name} on {split}")
+    return record
+
+
+# ----------------------------------------------------------------------------- summary
+
+
+def print_summary(record: dict, title: str = "run") -> None:
+    """End-of-run table: status, IoUs, size and speed."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=title, show_header=True)
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_row("status", str(record.get("status")))
+    for section in ("best", "final", "test"):
+        values = record.get(section) or {}
+        for key, value in values.items():
+            if "iou" in key or key in ("epoch", "step"):
+                table.add_row(f"{section} {key}", f"{value:.4f}" if isinstance(value, float) else str(value))
+    for key in ("num_params", "global_step", "train_samples_per_s", "wall_time_s"):
+        value = record.get(key)
+        table.add_row(key, f"{value:,.2f}" if isinstance(value, float) else f"{value:,}" if isinstance(value, int) else str(value))
+    Console().print(table)

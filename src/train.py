@@ -1,0 +1,17 @@
+"""Train LaRa: `python src/train.py [group=option ...] [key=value ...]` (see README)."""
+
+import hydra
+from omegaconf import DictConfig
+
+
+@hydra.main(config_path="../conf", config_name="train", version_base="1.3")
+def main(cfg: DictConfig):
+    from lara.training.run import train
+
+    record = train(cfg)
+    best = (record.get("best") or {}).get("val/iou")
+    return best  # Hydra sweepers read the return value
+
+
+if __name__ == "__main__":
+    main()

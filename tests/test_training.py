@@ -1,0 +1,131 @@
+"""Training end to end on tiny SimScenes: every embedding pair, CLI, resume, failures, eval, DDP."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+from hydra.utils import instantiate
+
+from conftest import REPO, compose
+from lara.training.build import build_datamodule, build_module
+
+INPUTS = ["rays", "plucker", "cam_idx", "fourier", "petr", "rays_cam_idx_fourier", "cam_idx_fourier"]
+QUERIES = ["coords_radial", "coords", "fourier", "learned"]
+
+
+def tiny_batch(cfg):
+    dm = build_datamodule(cfg)
+    dm.prepare_data()
+    dm.setup("fit")
+    return dm, next(iter(dm.train_dataloader()))
+
+
+@pytest.fixture(scope="module")
+def tiny_data():
+    return tiny_batch(compose(["experiment=tiny"]))
+
+
+@pytest.mark.parametrize("input_emb", INPUTS)
+@pytest.mark.parametrize("query", QUERIES)
+def test_every_embedding_pair_composes_and_takes_a_training_step(input_emb, query, tiny_data):
+    dm, batch = tiny_data
+    cfg = compose(["experiment=tiny", f"input_emb={input_emb}", f"query={query}"])
+    torch.manual_seed(0)
+    module = build_module(cfg, dm)
+    opt = torch.optim.AdamW(module.parameters(), lr=1e-3)
+    logits = module(batch)
+    assert logits.shape == batch["bev"].shape
+    loss = module.loss(logits, batch["bev"])
+    loss.backward()
+    assert torch.isfinite(loss)
+    grads = [p.grad for p in module.model.parameters() if p.requires_grad]
+    assert any(g is not None and g.abs().sum() > 0 for g in grads)
+    opt.step()
+
+
+@pytest.mark.parametrize("experiment", ["paper_setting2_vis0", "paper_setting1_vis40", "paper_setting2_vis40"])
+def test_paper_experiments_compose_and_build(experiment):
+    cfg = compose([f"experiment={experiment}", "data.dataroot=/nonexistent", "encoder.pretrained=false"])
+    from lara.geometry import BevGrid
+    from lara.training.build import build_model
+
+    grid = BevGrid.from_config(cfg.grid)
+    assert cfg.latents.N == 256 and cfg.latents.M == 256 and cfg.latents.L == 4
+    assert cfg.azimuth_bias.kappa == 0 and cfg.decoder.residual is False and cfg.latents.init_std == 0.02
+    model = build_model(cfg, num_cameras=6, grid=grid, num_outputs=1, image_size=(224, 480))
+    n = sum(p.numel() for p in model.parameters())
+    assert 5e6 < n < 40e6
+    assert grid.shape == ((400, 200) if "setting1" in experiment else (200, 200))
+
+
+def run_cli(args, cwd, script="train.py", check=True, timeout=600):
+    env = {"WANDB_MODE": "disabled", "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(cwd)}
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "src" / script), *args],
+        cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env,
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{script} {' '.join(args)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
+    return proc
+
+
+def only_run_dir(root):
+    found = [p.parent for p in root.rglob("metrics.json")]
+    assert len(found) == 1, found
+    return found[0]
+
+
+def test_cli_train_writes_metrics_checkpoints_and_resumes(tmp_path):
+    run_cli(["experiment=tiny", "logger=csv"], tmp_path)
+    run_dir = only_run_dir(tmp_path / "outputs")
+    record = json.loads((run_dir / "metrics.json").read_text())
+    assert record["status"] == "ok" and record["global_step"] == 4
+    assert 0.0 <= record["best"]["val/iou"] <= 1.0 and record["test"]["test/iou"] is not None
+    assert record["num_params"] > 0 and record["train_samples_per_s"] > 0
+    assert (run_dir / ".hydra" / "config.yaml").is_file()
+    last = run_dir / "checkpoints" / "last.ckpt"
+    assert last.is_file()
+    # resume from last.ckpt for 2 more steps: global step continues from 4
+    run_cli(["experiment=tiny", "logger=none", f"ckpt_path={last}", "trainer.max_steps=6", "trainer.max_epochs=3", "hydra.run.dir=resumed"], tmp_path)
+    resumed = json.loads((tmp_path / "resumed" / "metrics.json").read_text())
+    assert resumed["status"] == "ok" and resumed["global_step"] == 6
+
+    # eval with a dropped camera and calibration noise
+    run_cli([f"ckpt_path={last}", "eval.drop_cameras=[CAM_BACK]", "eval.extrinsic_noise_deg=2.0", "hydra.run.dir=ev"], tmp_path, script="eval.py")
+    ev = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert ev["status"] == "ok" and ev["drop_cameras"] == ["CAM_BACK"] and 0.0 <= ev["test"]["test/iou"] <= 1.0
+
+
+def test_bad_input_messages(tmp_path):
+    p = run_cli(["experiment=tiny", "input_emb=nope"], tmp_path, check=False)
+    assert p.returncode != 0 and "input_emb" in p.stderr and "rays" in p.stderr  # lists valid options
+    p = run_cli(["experiment=tiny", f"ckpt_path={tmp_path}/missing.ckpt"], tmp_path, check=False)
+    assert p.returncode != 0 and "missing.ckpt" in p.stderr
+    bad = tmp_path / "corrupt.ckpt"
+    bad.write_bytes(b"not a checkpoint")
+    p = run_cli([f"ckpt_path={bad}"], tmp_path, script="eval.py", check=False)
+    assert p.returncode != 0 and "corrupt.ckpt" in p.stderr
+
+
+def test_failed_run_is_recorded(tmp_path):
+    p = run_cli(["experiment=tiny", "fail_for_test=true", "hydra.run.dir=failed"], tmp_path, check=False)
+    assert p.returncode != 0
+    record = json.loads((tmp_path / "failed" / "metrics.json").read_text())
+    assert record["status"] == "failed" and "fail_for_test" in record["error"]
+
+
+def test_non_finite_loss_stops_with_clear_error(in_tmp, tiny_data):
+    from lara.training.module import NonFiniteLossError
+
+    dm, batch = tiny_data
+    cfg = compose(["experiment=tiny"])
+    module = build_module(cfg, dm)
+    with torch.no_grad():
+        next(module.model.parameters()).fill_(float("nan"))
+    module.log = lambda *a, **k: None
+    with pytest.raises(NonFiniteLossError, match="non-finite training loss"):
+        module.training_step(batch, 0)
