@@ -49,7 +49,7 @@ def test_unknown_version_is_refused_with_the_known_ones(root):
 
 def test_version_folder_missing_names_the_path(root):
     with pytest.raises(FileNotFoundError, match=re.escape(str(root / "v1.0-trainval"))):
-        module(root, version="v1.0-trainval")
+        module(root, version="v1.0-trainval").prepare_data()
 
 
 def test_missing_table_names_the_file(root):

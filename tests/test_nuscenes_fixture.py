@@ -183,6 +183,16 @@ def test_drivable_area_from_the_v1_map_mask_matches_the_devkit(prepared):
     assert drivable[200, 100 - 20] == 1 and drivable[200, 100 + 20] == 0
 
 
+def test_training_reads_only_the_cache_and_the_images(tmp_path):
+    root = make_dataroot(tmp_path / "nuscenes")
+    grid = BevGrid(-10.0, 10.0, -10.0, 10.0, 0.5)
+    NuScenesDataModule(dataroot=root, version="v1.0-mini", grid=grid).prepare_cache(progress=False)
+    shutil.rmtree(root / "v1.0-mini")  # no table left to load
+    dm = NuScenesDataModule(dataroot=root, version="v1.0-mini", grid=grid, batch_size=1)
+    dm.prepare_data()  # a finished cache: nothing to do
+    assert dm.dataset("train")[0]["token"] == KEYFRAME
+
+
 def test_split_names_select_scenes(prepared):
     dm, _ = prepared
     assert dm.split_scenes["train"][0] == "scene-0061" and len(dm.split_scenes["train"]) == 8

@@ -41,7 +41,7 @@ class NuScenesDataModule(BevDataModule):
         **loader_kwargs,
     ):
         super().__init__(grid=grid, tasks=tasks, image_size=image_size, cameras=cameras, **loader_kwargs)
-        check_dataroot(dataroot, version)
+        check_dataroot(dataroot, version, tables=False)
         unknown = [c for c in self.cameras if c not in NUSCENES_CAMERAS]
         if unknown:
             raise ValueError(f"data.cameras has unknown channels {unknown}; nuScenes cameras are {list(NUSCENES_CAMERAS)}")

@@ -35,8 +35,12 @@ TABLES = (
 )
 
 
-def check_dataroot(dataroot, version: str) -> Path:
-    """The `<dataroot>/<version>` table folder, or a clear error naming what is missing."""
+def check_dataroot(dataroot, version: str, tables: bool = True) -> Path:
+    """The `<dataroot>/<version>` table folder, or a clear error naming what is missing.
+
+    With tables=False only the dataroot and the version are checked: training needs the images
+    and the label cache, not the tables.
+    """
     if dataroot is None or str(dataroot) in ("", "???"):
         raise ValueError("data.dataroot is not set: pass data.dataroot=/path/to/nuscenes")
     if version not in VERSION_SPLITS:
@@ -44,10 +48,10 @@ def check_dataroot(dataroot, version: str) -> Path:
     root = Path(dataroot)
     if not root.is_dir():
         raise FileNotFoundError(f"data.dataroot={root} does not exist or is not a folder")
-    tables = root / version
-    if not tables.is_dir():
-        raise FileNotFoundError(f"no table folder {tables} for data.version={version!r} under data.dataroot={root}")
-    return tables
+    folder = root / version
+    if tables and not folder.is_dir():
+        raise FileNotFoundError(f"no table folder {folder} for data.version={version!r} under data.dataroot={root}")
+    return folder
 
 
 def load_table(tables_dir: Path, name: str) -> list[dict]:
