@@ -5,7 +5,9 @@ Layout of a cache folder:
     header.json          what the cache is for (written first; a resume must match it)
     labels/<token>.npz   per keyframe: vehicle planes [4, X, Y] bit-packed, visibility [X, Y] uint8,
                          drivable [X, Y] bit-packed (when prepared)
-    index.json           header + one record per keyframe (scene, image files, K, cam_to_ego);
+    index.json           header, the distinct calibrations (hw, K, cam_to_ego per camera), and one
+                         record per keyframe: token, scene, timestamp, label file, and per camera
+                         (in header["cameras"] order) [image file, calibration number];
                          written last: a cache without it is incomplete
 
 Vehicle plane k-1 holds the vehicles with visibility token >= k, so `data.min_visibility` is a
@@ -31,7 +33,7 @@ from lara.data.nuscenes.labels import DrivableSource, box_labels, label_frame, v
 from lara.data.nuscenes.schema import NuScenesTables
 from lara.geometry import BevGrid
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 INDEX = "index.json"
 HEADER = "header.json"
 LABELS = "labels"
@@ -99,7 +101,7 @@ def _atomic_write(path: Path, write) -> None:
 
 
 def write_json(path: Path, obj) -> None:
-    _atomic_write(path, lambda fh: fh.write(json.dumps(obj, indent=1).encode()))
+    _atomic_write(path, lambda fh: fh.write(json.dumps(obj, separators=(",", ":")).encode()))
     if read_json(path) != obj:
         raise OSError(f"verification failed: {path} does not read back as written")
 
@@ -163,14 +165,13 @@ class PrepareReport:
     label_bytes: int  # total size of the label files
 
 
-def _camera_json(cam) -> dict:
-    return {
-        "channel": cam.channel,
-        "filename": cam.filename,
-        "hw": [cam.height, cam.width],
-        "intrinsics": cam.intrinsics.tolist(),
-        "cam_to_ego": cam.cam_to_ego.tolist(),
-    }
+def _calibration_json(cam) -> dict:
+    return {"hw": [cam.height, cam.width], "intrinsics": cam.intrinsics.tolist(), "cam_to_ego": cam.cam_to_ego.tolist()}
+
+
+def _calibration_key(cam) -> str:
+    """One entry per distinct calibration: a car keeps its rig for a whole log."""
+    return f"{cam.channel}:" + ",".join(f"{v:.9g}" for v in (*cam.intrinsics.ravel(), *cam.cam_to_ego.ravel(), cam.height, cam.width))
 
 
 def prepare(
@@ -231,6 +232,7 @@ def prepare(
     computed = reused = 0
     entries = []
     drivable_kinds = set()
+    calibrations, calibration_ids = [], {}
     for rec in tqdm(records, desc=f"labels {version}", unit="sample", disable=not progress):
         rel = f"{LABELS}/{rec.token}.npz"
         path = cache_dir / rel
@@ -247,19 +249,23 @@ def prepare(
                 drivable = drivable_source.rasterise(grid, rec.location, rec.map_filename, rec.ego_to_global)
             write_labels(path, encode_labels(planes, visibility, drivable), grid.shape, header["tasks"])
             computed += 1
-        entries.append(
-            {
-                "token": rec.token,
-                "scene": rec.scene,
-                "timestamp": rec.timestamp,
-                "location": rec.location,
-                "label": rel,
-                "ego_to_global": rec.ego_to_global.tolist(),
-                "cameras": [_camera_json(rec.cameras[c]) for c in header["cameras"]],
-            }
-        )
+        cameras = []
+        for channel in header["cameras"]:
+            cam = rec.cameras[channel]
+            key = _calibration_key(cam)
+            calibration_ids.setdefault(key, len(calibrations))
+            if calibration_ids[key] == len(calibrations):
+                calibrations.append(_calibration_json(cam))
+            cameras.append([cam.filename, calibration_ids[key]])
+        entries.append({"token": rec.token, "scene": rec.scene, "timestamp": rec.timestamp, "label": rel, "cameras": cameras})
     entries.sort(key=lambda e: (e["scene"], e["timestamp"]))
-    index = {"header": header, "drivable_source": sorted(drivable_kinds), "skipped": skipped, "samples": entries}
+    index = {
+        "header": header,
+        "drivable_source": sorted(drivable_kinds),
+        "skipped": skipped,
+        "calibrations": calibrations,
+        "samples": entries,
+    }
     write_json(cache_dir / INDEX, index)
     size = sum((cache_dir / e["label"]).stat().st_size for e in entries)
     return PrepareReport(cache_dir, len(entries), computed, reused, skipped, time.perf_counter() - start, size)

@@ -118,6 +118,8 @@ class NuScenesDataModule(BevDataModule):
             )
         return NuScenesDataset(
             records,
+            calibrations=self._index["calibrations"],
+            cached_cameras=self._index["header"]["cameras"],
             dataroot=self.dataroot,
             cache_dir=self.cache_dir,
             grid=self.grid,

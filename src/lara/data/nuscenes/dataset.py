@@ -19,9 +19,16 @@ from lara.geometry import BevGrid, adjust_intrinsics, resize_crop_for
 
 
 class NuScenesDataset(Dataset):
+    """Items of the batch contract for `records` of a cache index (see lara.data.nuscenes.cache).
+
+    `calibrations` and `cached_cameras` are the index's; `cameras` picks and orders the cameras.
+    """
+
     def __init__(
         self,
         records: list[dict],
+        calibrations: list[dict],
+        cached_cameras,
         dataroot,
         cache_dir,
         grid: BevGrid,
@@ -37,33 +44,26 @@ class NuScenesDataset(Dataset):
         self.cache_dir = Path(cache_dir)
         self.grid = grid
         self.tasks = tuple(tasks)
-        self.cameras = tuple(cameras) if cameras is not None else tuple(c["channel"] for c in records[0]["cameras"])
+        self.cameras = tuple(cameras) if cameras is not None else tuple(cached_cameras)
         self.image_size = tuple(image_size)
         self.min_visibility = int(min_visibility)
         self.image_method = image_method
-        # Compact per-split arrays rather than the index's nested dicts: forked workers touch
+        columns = [list(cached_cameras).index(c) for c in self.cameras]
+        # K of the images exactly as given (after resize + crop), one per distinct calibration.
+        calib_k = np.stack(
+            [adjust_intrinsics(np.asarray(c["intrinsics"]), resize_crop_for(tuple(c["hw"]), self.image_size)) for c in calibrations]
+        ).astype(np.float32)  # [K, 3, 3]
+        calib_e = np.stack([np.asarray(c["cam_to_ego"]) for c in calibrations]).astype(np.float32)  # [K, 4, 4]
+        calib_hw = np.array([c["hw"] for c in calibrations], dtype=np.int64)  # [K, 2]
+        # Compact per-split arrays rather than the index's nested lists: forked workers touch
         # Python objects (refcounts) and would each copy them.
-        n, c = len(records), len(self.cameras)
         self.tokens = [r["token"] for r in records]
         self.labels = [r["label"] for r in records]
-        self.filenames = [[""] * c for _ in range(n)]
-        self.source_hw = np.zeros((n, c, 2), dtype=np.int64)
-        intrinsics = np.zeros((n, c, 3, 3))
-        self.cam_to_ego = np.zeros((n, c, 4, 4), dtype=np.float32)
-        for i, rec in enumerate(records):
-            by_channel = {cam["channel"]: cam for cam in rec["cameras"]}
-            for j, channel in enumerate(self.cameras):
-                cam = by_channel[channel]
-                self.filenames[i][j] = cam["filename"]
-                self.source_hw[i, j] = cam["hw"]
-                intrinsics[i, j] = cam["intrinsics"]
-                self.cam_to_ego[i, j] = cam["cam_to_ego"]
-        # K of the images exactly as given (after resize + crop), [N, C, 3, 3].
-        self.intrinsics = np.zeros((n, c, 3, 3), dtype=np.float32)
-        for i in range(n):
-            for j in range(c):
-                op = resize_crop_for(tuple(self.source_hw[i, j]), self.image_size)
-                self.intrinsics[i, j] = adjust_intrinsics(intrinsics[i, j], op)
+        self.filenames = [[r["cameras"][col][0] for col in columns] for r in records]
+        calib = np.array([[r["cameras"][col][1] for col in columns] for r in records], dtype=np.int64)  # [N, C]
+        self.intrinsics = calib_k[calib]  # [N, C, 3, 3]
+        self.cam_to_ego = calib_e[calib]  # [N, C, 4, 4]
+        self.source_hw = calib_hw[calib]  # [N, C, 2]
 
     def __len__(self) -> int:
         return len(self.tokens)

@@ -10,7 +10,9 @@ Only the prepare step uses this module: training reads the label cache and the i
 
 from __future__ import annotations
 
+import gc
 import json
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,6 +70,19 @@ def load_table(tables_dir: Path, name: str) -> list[dict]:
     return records
 
 
+@contextmanager
+def gc_paused():
+    """Pause the cyclic GC: while json builds millions of small dicts (no cycles) it would rescan
+    every object of the process (torch, Lightning) again and again."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
 def by_token(records: list[dict]) -> dict[str, dict]:
     return {r["token"]: r for r in records}
 
@@ -117,6 +132,11 @@ class NuScenesTables:
         self.dataroot = Path(dataroot)
         self.version = version
         self.tables_dir = check_dataroot(dataroot, version)
+        with gc_paused():
+            self._index_tables()
+        self.skipped = 0
+
+    def _index_tables(self) -> None:
         t = {name: load_table(self.tables_dir, name) for name in TABLES}
         self.scenes = by_token(t["scene"])
         self.sample_list = t["sample"]
@@ -138,7 +158,6 @@ class NuScenesTables:
         self.annotations: dict[str, list[dict]] = {}
         for ann in t["sample_annotation"]:
             self.annotations.setdefault(ann["sample_token"], []).append(ann)
-        self.skipped = 0
 
     def samples(self, cameras, scene_names=None):
         """Yield SampleRecord for every complete keyframe (optionally only of `scene_names`)."""
