@@ -14,8 +14,8 @@ from conftest import REPO, compose
 from test_nuscenes_fixture import make_dataroot
 
 
-@pytest.mark.parametrize("grid, shape", [("setting1", (400, 200)), ("setting2", (200, 200))])
-def test_one_lara_training_step_runs_through_data_nuscenes_on_the_real_fixture(grid, shape, tmp_path):
+@pytest.mark.parametrize("grid", ["setting1"])  # setting2: tests/test_nuscenes_export.py trains on it
+def test_one_lara_training_step_runs_through_data_nuscenes_on_the_real_fixture(grid, tmp_path):
     root = make_dataroot(tmp_path / "nuscenes")
     cmd = [
         sys.executable, str(REPO / "src" / "train.py"), "experiment=nuscenes_mini_smoke", f"grid={grid}",
