@@ -132,3 +132,25 @@ def test_one_lara_training_step_runs_through_data_nuscenes_on_the_export(export_
     (metrics,) = list(tmp_path.glob("outputs/*/*/metrics.json"))
     record = json.loads(metrics.read_text())
     assert record["status"] == "ok" and record["global_step"] == 1
+
+
+def test_an_interrupted_prepare_resumes_keeping_what_it_wrote(export_root, tmp_path, monkeypatch):
+    from lara.data.nuscenes import cache as cache_module
+
+    grid = GRIDS["setting2"]
+    real_write, calls = cache_module.write_labels, []
+
+    def interrupted_after_two(*args, **kw):
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # Ctrl-C during the third label file
+        calls.append(args[0])
+        real_write(*args, **kw)
+
+    monkeypatch.setattr(cache_module, "write_labels", interrupted_after_two)
+    with pytest.raises(KeyboardInterrupt):
+        cache_module.prepare(export_root, "v1.0-mini", grid, cache_dir=tmp_path / "c", progress=False)
+    monkeypatch.undo()
+    assert not (tmp_path / "c" / "index.json").exists()
+    assert sorted((tmp_path / "c" / "labels").iterdir()) == sorted(calls)
+    report = cache_module.prepare(export_root, "v1.0-mini", grid, cache_dir=tmp_path / "c", progress=False)
+    assert (report.reused, report.computed, report.samples) == (2, SCENES * SAMPLES - 2, SCENES * SAMPLES)

@@ -183,6 +183,19 @@ def test_drivable_area_from_the_v1_map_mask_matches_the_devkit(prepared):
     assert drivable[200, 100 - 20] == 1 and drivable[200, 100 + 20] == 0
 
 
+def test_a_subset_of_cameras_comes_out_in_the_order_asked(prepared):
+    dm, _ = prepared
+    two = NuScenesDataModule(dataroot=dm.dataroot, version="v1.0-mini", grid=SETTING1, tasks=["vehicle"],
+                             cameras=["CAM_BACK", "CAM_FRONT"], batch_size=1)
+    sample, full = two.dataset("train")[0], dm.dataset("train")[0]
+    check_sample(sample, num_cameras=2, image_hw=(224, 480), grid_shape=(400, 200), num_tasks=1)
+    for c, channel in enumerate(["CAM_BACK", "CAM_FRONT"]):
+        k = NUSCENES_CAMERAS.index(channel)
+        assert torch.equal(sample["images"][c], full["images"][k])
+        assert torch.equal(sample["intrinsics"][c], full["intrinsics"][k])
+        assert torch.equal(sample["cam_to_ego"][c], full["cam_to_ego"][k])
+
+
 def test_training_reads_only_the_cache_and_the_images(tmp_path):
     root = make_dataroot(tmp_path / "nuscenes")
     grid = BevGrid(-10.0, 10.0, -10.0, 10.0, 0.5)
