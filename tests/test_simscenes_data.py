@@ -84,3 +84,11 @@ def test_parallel_rendering_gives_the_same_cache_as_one_process(tmp_path):
     two = cached(tmp_path / "two", num_samples=20, render_processes=2).load()  # 2 chunks of 16 and 4
     for key in one:
         assert np.array_equal(one[key], two[key]), key
+
+
+def test_scene_options_from_a_hydra_mapping_change_the_scenes():
+    scene = OmegaConf.create({"vehicles": [0, 0], "lightings": [["night", 1.0]], "layouts": ["straight"]})
+    dm = SimScenesDataModule(grid=GRID, scene=scene, num_train=2, num_val=0, num_test=0)
+    world = dm.dataset("train").world(0)
+    assert not any(o.vehicle for o in world.scene.objects)
+    assert world.scene.description["lighting"] == "night" and world.scene.description["layout"] == "straight"

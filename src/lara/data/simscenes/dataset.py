@@ -33,7 +33,7 @@ from lara.data.simscenes.rig import Jitter, rig_cameras, rig_specs
 from lara.geometry import BevGrid, resize_crop_for
 
 # Bump whenever the renderer, the layout generator or the labels change what they produce.
-RENDER_VERSION = 1
+RENDER_VERSION = 2
 SPLITS = {"train": 0, "val": 1, "test": 2}
 STRIDE = 8  # the image encoder's output stride: image sizes must be multiples of it
 CPU_GRID = BevGrid(-25.0, 25.0, -25.0, 25.0, 0.5)  # conf/grid/cpu.yaml
@@ -249,8 +249,10 @@ class SimScenes(Dataset):
                 parts.append(self.render_arrays(chunk))
                 bar.update(len(chunk))
         else:
-            # spawn: a forked child of a process that already ran torch threads can deadlock.
-            ctx = multiprocessing.get_context("spawn")
+            # fork where available: workers start at once and nothing re-runs the caller's
+            # `__main__` (spawn would, in an unguarded script). They only use numpy and OpenCV.
+            methods = multiprocessing.get_all_start_methods()
+            ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
             with ctx.Pool(min(processes, len(chunks)), initializer=_worker_init, initargs=(self._worker_state(),)) as pool:
                 for arrays in pool.imap(_render_chunk, [(c.start, c.stop) for c in chunks]):
                     parts.append(arrays)
@@ -296,7 +298,6 @@ _WORKER: SimScenes | None = None
 def _worker_init(state: dict) -> None:
     global _WORKER
     cv2.setNumThreads(1)
-    torch.set_num_threads(1)
     _WORKER = SimScenes.__new__(SimScenes)
     _WORKER.__dict__.update(state)
 

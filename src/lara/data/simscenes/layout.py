@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import asdict, dataclass, field
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -71,8 +72,10 @@ class SceneOptions:
         unknown = [k for k in mapping if k not in known]
         if unknown:
             raise ValueError(f"unknown scene options {unknown}; known: {sorted(known)}")
-        return cls(**{k: tuple(tuple(x) if isinstance(x, (list, tuple)) else x for x in v)
-                      if isinstance(v, (list, tuple)) else v for k, v in mapping.items()})
+        def freeze(v):  # lists (also OmegaConf's ListConfig) -> tuples, so options hash and compare
+            return tuple(freeze(x) for x in v) if isinstance(v, Sequence) and not isinstance(v, str) else v
+
+        return cls(**{k: freeze(v) for k, v in mapping.items()})
 
 
 # ----------------------------------------------------------------------------- roads
@@ -391,9 +394,11 @@ def generate_world(rng: np.random.Generator, options: SceneOptions = SceneOption
             heading += flip + rng.normal(0.0, 0.04)
         return cls, (x, y), heading, size, {}
 
-    place(_count(rng, options.vehicles), vehicle, attempts=6)
-    for (x, y), heading in lot_slots:
-        add("car", (x, y), heading, sample_size("car", rng), margin=0.2, limit_range=False)
+    n_vehicles = _count(rng, options.vehicles)
+    in_lot = 0
+    for (x, y), heading in lot_slots[:n_vehicles]:  # the car park's cars count among the vehicles
+        in_lot += add("car", (x, y), heading, sample_size("car", rng), margin=0.2, limit_range=False)
+    place(n_vehicles - in_lot, vehicle, attempts=6)
 
     def on_sidewalk(cls, frac_lo, frac_hi, margin, turn=0.0):
         def candidate():
@@ -515,8 +520,6 @@ def _lighting(rng, options: SceneOptions) -> tuple[str, Lighting]:
     azimuth = rng.uniform(-math.pi, math.pi)
     sun = np.asarray(base.sun)
     horiz = np.linalg.norm(sun[:2])
-    from dataclasses import replace
-
     return name, replace(
         base,
         sun=(float(horiz * math.cos(azimuth)), float(horiz * math.sin(azimuth)), float(sun[2])),
