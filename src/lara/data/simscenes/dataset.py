@@ -251,12 +251,20 @@ class SimScenes(Dataset):
         else:
             # fork where available: workers start at once and nothing re-runs the caller's
             # `__main__` (spawn would, in an unguarded script). They only use numpy and OpenCV.
+            # OpenCV's thread pool does not survive a fork (cv2.setNumThreads in a forked child
+            # deadlocks): the children inherit a single-threaded OpenCV instead.
             methods = multiprocessing.get_all_start_methods()
             ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-            with ctx.Pool(min(processes, len(chunks)), initializer=_worker_init, initargs=(self._worker_state(),)) as pool:
-                for arrays in pool.imap(_render_chunk, [(c.start, c.stop) for c in chunks]):
-                    parts.append(arrays)
-                    bar.update(len(arrays["tokens"]))
+            cv_threads = cv2.getNumThreads()
+            cv2.setNumThreads(1)
+            try:
+                with ctx.Pool(min(processes, len(chunks)), initializer=_worker_init,
+                              initargs=(self._worker_state(),)) as pool:
+                    for arrays in pool.imap(_render_chunk, [(c.start, c.stop) for c in chunks]):
+                        parts.append(arrays)
+                        bar.update(len(arrays["tokens"]))
+            finally:
+                cv2.setNumThreads(cv_threads)
         bar.close()
         arrays = _concat(parts, self)
         tmp = path.with_name(path.name + f".tmp{os.getpid()}.npz")
@@ -297,7 +305,6 @@ _WORKER: SimScenes | None = None
 
 def _worker_init(state: dict) -> None:
     global _WORKER
-    cv2.setNumThreads(1)
     _WORKER = SimScenes.__new__(SimScenes)
     _WORKER.__dict__.update(state)
 
