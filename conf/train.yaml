@@ -10,13 +10,14 @@ defaults:
   - logger: wandb
   - launcher: basic
   - _self_
+  - trainability: null     # paper | init_std | residual | azimuth | azimuth_std | all (README)
   - experiment: null
   - sweep: null
 
 name: lara                 # run name (W&B run name, summary table title)
 sweep_name: null           # set by sweep files: W&B group and multirun folder
 seed: 0
-max_minutes: null          # wall-clock budget for fit (null: none); training stops cleanly and validates
+max_minutes: 9             # wall-clock cap on training (null: none): stops cleanly, then validates and tests
 run_test: true             # evaluate the best checkpoint on the test split after fit
 ckpt_path: null            # resume training from this Lightning checkpoint
 resume_finished: true      # in a sweep, skip a point whose output dir already has status ok
@@ -25,10 +26,10 @@ matmul_precision: high     # torch.set_float32_matmul_precision (TF32 on Ampere+
 
 embed_dim: 128             # MLP_ray width (paper: 128)
 latents:
-  N: 64                    # number of latents
-  M: 128                   # latent width
-  L: 2                     # self-attention layers
-  cross_heads: 1           # input cross-attention heads (paper: 32)
+  N: 128                   # number of latents (paper: 256)
+  M: 128                   # latent width (paper: 256)
+  L: 2                     # self-attention layers (paper: 4)
+  cross_heads: 4           # input cross-attention heads (paper: 32)
   self_heads: 4            # self-attention heads (paper: 16)
   init_std: 1.0            # latent init N(0, std) clamped to [-2, 2] (paper: 0.02)
   mlp_ratio: 1.0           # MLP hidden width / d_model (official code: 1)
@@ -37,18 +38,18 @@ decoder:
   residual: true           # residual decoder cross-attention (paper: false)
   query_dim: 128           # MLP_bev width = BEV feature channels (paper: 256)
   query_downsample: 2      # queries on a grid q times coarser, upsampled before the BEV CNN (paper: 1)
-  bev_cnn_width: 32        # BEV CNN stem width (paper/LSS: 64)
+  bev_cnn_width: 16        # BEV CNN stem width (paper/LSS: 64)
 azimuth_bias:
-  kappa: 8.0               # 0 = off (paper); see README "Trainability options"
+  kappa: 16.0              # 0 = off (paper); see README "Trainability options"
   learned: false           # learn kappa
   fade_steps: 0            # >0: scale the bias from 1 to 0 over this many steps
 
 optim:
-  lr: 1.0e-3
+  lr: 2.0e-3
   weight_decay: 1.0e-5
   pos_weight: 2.13         # BCE positive weight (from Lift-Splat)
 scheduler:
-  name: constant           # constant | step (official: StepLR 20 epochs, 0.1)
+  name: cosine             # constant (paper) | step (official code: StepLR 20 epochs, 0.1) | cosine (to 0 at the last step)
   warmup_steps: 100
   step_size_epochs: 20
   gamma: 0.1

@@ -74,7 +74,8 @@ def test_swept_key_is_read_from_the_sweep_file():
     assert ablation_for("settings_visibility_cpu").key == "config.data.min_visibility"
     n = ablation_for("sensitivity_N_cpu")
     assert n.key == "config.latents.N" and n.numeric
-    assert len(known_sweeps()) == 12
+    assert ablation_for("trainability_cpu").key == "choices.trainability"
+    assert len(known_sweeps()) == 13
 
 
 def test_unknown_sweep_is_refused_by_name():

@@ -59,6 +59,10 @@ def test_paper_sweeps_use_the_paper_experiments(path):
     assert len(grid_of(path)["seed"]) >= 3
 
 
+# Studies of the CPU recipe itself, with no paper-scale counterpart.
+CPU_ONLY_SWEEPS = {"trainability_cpu"}
+
+
 @pytest.mark.parametrize("path", CPU_SWEEPS, ids=lambda p: p.stem)
 def test_cpu_sweeps_fit_the_two_hour_budget(path):
     cfg = OmegaConf.load(path)
@@ -67,8 +71,9 @@ def test_cpu_sweeps_fit_the_two_hour_budget(path):
         points *= len(values)
     assert "experiment" not in grid_of(path), "CPU twins run the SimScenes default, not a nuScenes bundle"
     assert cfg.max_minutes * points <= CPU_BUDGET_MIN, f"{path.name}: {points} points x {cfg.max_minutes} min"
-    paper_twin = path.with_name(path.stem.removesuffix("_cpu") + ".yaml")
-    assert paper_twin.exists()
+    if path.stem not in CPU_ONLY_SWEEPS:
+        paper_twin = path.with_name(path.stem.removesuffix("_cpu") + ".yaml")
+        assert paper_twin.exists()
 
 
 @pytest.mark.parametrize("path", SWEEPS, ids=lambda p: p.stem)

@@ -62,8 +62,8 @@ def test_paper_experiments_compose_and_build(experiment):
     assert grid.shape == ((400, 200) if "setting1" in experiment else (200, 200))
 
 
-def run_cli(args, cwd, script="train.py", check=True, timeout=600):
-    env = {"WANDB_MODE": "disabled", "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(cwd)}
+def run_cli(args, cwd, script="train.py", check=True, timeout=600, wandb_mode="disabled"):
+    env = {"WANDB_MODE": wandb_mode, "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(cwd)}
     proc = subprocess.run(
         [sys.executable, str(REPO / "src" / script), *args],
         cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env,
@@ -129,3 +129,26 @@ def test_non_finite_loss_stops_with_clear_error(in_tmp, tiny_data):
     module.log = lambda *a, **k: None
     with pytest.raises(NonFiniteLossError, match="non-finite training loss"):
         module.training_step(batch, 0)
+
+
+@pytest.mark.parametrize("variant", ["paper", "init_std", "residual", "azimuth", "azimuth_std", "all"])
+def test_trainability_variants_set_exactly_their_keys(variant):
+    cfg = compose([f"trainability={variant}"])
+    expected = {
+        "paper": (0.02, False, 0.0),
+        "init_std": (1.0, False, 0.0),
+        "residual": (0.02, True, 0.0),
+        "azimuth": (0.02, False, 16.0),
+        "azimuth_std": (1.0, False, 16.0),
+        "all": (1.0, True, 16.0),
+    }[variant]
+    assert (cfg.latents.init_std, cfg.decoder.residual, cfg.azimuth_bias.kappa) == expected
+
+
+def test_wandb_logger_offline_run_finishes(tmp_path):
+    proc = run_cli(["experiment=tiny", "logger=wandb", "hydra.run.dir=wb"], tmp_path, wandb_mode="offline")
+    assert "Traceback" not in proc.stderr
+    record = json.loads((tmp_path / "wb" / "metrics.json").read_text())
+    assert record["status"] == "ok"
+    offline_runs = list((tmp_path / "wb" / "wandb").glob("offline-run-*"))
+    assert len(offline_runs) == 1  # uploadable later with `wandb sync`

@@ -4,4 +4,4 @@ _target_: lara.model.image_encoder.ImageEncoder
 name: mobilenetv3_small_100
 pretrained: false
 checkpoint: null
-out_channels: 64
+out_channels: 128

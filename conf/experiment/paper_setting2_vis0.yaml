@@ -22,8 +22,10 @@ optim: {lr: 5.0e-4, weight_decay: 1.0e-7, pos_weight: 2.13}
 scheduler: {name: constant, warmup_steps: 0}
 metrics:
   distance_bands: [[0, 20], [20, 35], [35, 50]]
+max_minutes: null
 trainer:
   max_epochs: 30
+  max_steps: -1
   precision: 32            # the paper trained in fp32; trainer=gpu/ddp default to bf16
   gradient_clip_val: null
   log_every_n_steps: 50

@@ -4,8 +4,8 @@ devices: 1
 strategy: auto
 precision: null            # null: bf16-mixed on GPU, 32 on CPU
 sync_batchnorm: false
-max_epochs: 8
-max_steps: -1
+max_epochs: 100
+max_steps: 1600           # the CPU demo: ~7 min on 2 cores (paper experiments set epochs)
 val_check_interval: null   # null: once per epoch
 check_val_every_n_epoch: 1
 limit_train_batches: null

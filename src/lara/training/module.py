@@ -39,8 +39,8 @@ class BevSegmentationModule(L.LightningModule):
         azimuth_fade_steps: int = 0,
     ):
         super().__init__()
-        if scheduler not in ("constant", "step"):
-            raise ValueError(f"scheduler.name must be 'constant' or 'step', got {scheduler!r}")
+        if scheduler not in ("constant", "step", "cosine"):
+            raise ValueError(f"scheduler.name must be 'constant', 'step' or 'cosine', got {scheduler!r}")
         self.model = model
         self.tasks = tuple(tasks)
         self.lr, self.weight_decay = float(lr), float(weight_decay)
@@ -121,13 +121,17 @@ class BevSegmentationModule(L.LightningModule):
     def configure_optimizers(self):
         opt = torch.optim.AdamW(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
 
+        total = max(1, int(self.trainer.estimated_stepping_batches)) if self.scheduler_name == "cosine" else 1
+
         def factor(step: int) -> float:
-            # One LambdaLR, stepped per batch: linear warm-up, then constant or the official
-            # StepLR (x gamma every step_size_epochs epochs). Two chained schedulers would
-            # overwrite each other's learning rate.
+            # One LambdaLR, stepped per batch: linear warm-up, then constant, the official
+            # StepLR (x gamma every step_size_epochs epochs) or a cosine decay to zero at the
+            # last step. Two chained schedulers would overwrite each other's learning rate.
             f = min(1.0, (step + 1) / self.warmup_steps) if self.warmup_steps > 0 else 1.0
             if self.scheduler_name == "step":
                 f *= self.gamma ** (self.current_epoch // self.step_size_epochs)
+            elif self.scheduler_name == "cosine":
+                f *= 0.5 * (1.0 + math.cos(math.pi * min(1.0, step / total)))
             return f
 
         sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)

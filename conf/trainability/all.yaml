@@ -1,0 +1,5 @@
+# @package _global_
+# Azimuth bias + std 1.0 + residual decoder: the CPU demo default.
+latents: {init_std: 1.0}
+decoder: {residual: true}
+azimuth_bias: {kappa: 16.0}

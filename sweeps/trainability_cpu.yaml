@@ -1,0 +1,22 @@
+# @package _global_
+# The trainability options of the CPU demo (README, "Trainability options"): the paper's recipe,
+# azimuth bias + latent init std, and all three (the CPU default), 2 seeds, a fixed number of
+# steps per point so the learning curves compare step for step.
+#   python src/train.py -m sweep=trainability_cpu        # 6 points, about 35 min on 2 cores
+#   python src/report.py multirun/trainability_cpu
+sweep_name: trainability_cpu
+run_test: false
+max_minutes: 10                   # safety cap per point; 1200 steps take about 5-6 min
+trainer:
+  max_steps: 1200
+  max_epochs: 100
+  val_check_interval: 200
+  limit_val_batches: 25
+
+hydra:
+  sweep:
+    dir: multirun/${sweep_name}
+  sweeper:
+    params:
+      trainability: paper,azimuth_std,all
+      seed: 0,1
