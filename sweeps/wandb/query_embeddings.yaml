@@ -1,0 +1,24 @@
+# W&B sweep equivalent of sweeps/query_embeddings.yaml (same grid; tests keep the two in step).
+#   wandb sweep sweeps/wandb/query_embeddings.yaml          # prints <entity>/<project>/<sweep id>
+#   wandb agent <entity>/<project>/<sweep id>   # run on as many machines as you like
+# Each agent run is a single `python src/train.py sweep=... key=value` run (no -m), logged online.
+program: src/train.py
+method: grid
+metric:
+  name: val/iou
+  goal: maximize
+parameters:
+  experiment:
+    values: [paper_setting2_vis0]
+  query:
+    values: [coords_radial, coords, fourier, learned]
+  seed:
+    values: [0, 1, 2]
+command:
+  - ${env}
+  - python
+  - ${program}
+  - sweep=query_embeddings
+  - logger=wandb
+  - logger.mode=online
+  - ${args_no_hyphens}

@@ -1,0 +1,24 @@
+# W&B sweep equivalent of sweeps/sensitivity_M.yaml (same grid; tests keep the two in step).
+#   wandb sweep sweeps/wandb/sensitivity_M.yaml          # prints <entity>/<project>/<sweep id>
+#   wandb agent <entity>/<project>/<sweep id>   # run on as many machines as you like
+# Each agent run is a single `python src/train.py sweep=... key=value` run (no -m), logged online.
+program: src/train.py
+method: grid
+metric:
+  name: val/iou
+  goal: maximize
+parameters:
+  experiment:
+    values: [paper_setting2_vis0]
+  latents.M:
+    values: [128, 256, 512]
+  seed:
+    values: [0, 1, 2]
+command:
+  - ${env}
+  - python
+  - ${program}
+  - sweep=sensitivity_M
+  - logger=wandb
+  - logger.mode=online
+  - ${args_no_hyphens}

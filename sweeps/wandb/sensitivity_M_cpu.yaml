@@ -1,0 +1,22 @@
+# W&B sweep equivalent of sweeps/sensitivity_M_cpu.yaml (same grid; tests keep the two in step).
+#   wandb sweep sweeps/wandb/sensitivity_M_cpu.yaml          # prints <entity>/<project>/<sweep id>
+#   wandb agent <entity>/<project>/<sweep id>   # run on as many machines as you like
+# Each agent run is a single `python src/train.py sweep=... key=value` run (no -m), logged online.
+program: src/train.py
+method: grid
+metric:
+  name: val/iou
+  goal: maximize
+parameters:
+  latents.M:
+    values: [32, 64, 128, 256]
+  seed:
+    values: [0, 1]
+command:
+  - ${env}
+  - python
+  - ${program}
+  - sweep=sensitivity_M_cpu
+  - logger=wandb
+  - logger.mode=online
+  - ${args_no_hyphens}

@@ -1,0 +1,22 @@
+# W&B sweep equivalent of sweeps/settings_visibility.yaml (same grid; tests keep the two in step).
+#   wandb sweep sweeps/wandb/settings_visibility.yaml          # prints <entity>/<project>/<sweep id>
+#   wandb agent <entity>/<project>/<sweep id>   # run on as many machines as you like
+# Each agent run is a single `python src/train.py sweep=... key=value` run (no -m), logged online.
+program: src/train.py
+method: grid
+metric:
+  name: val/iou
+  goal: maximize
+parameters:
+  experiment:
+    values: [paper_setting2_vis0, paper_setting1_vis40, paper_setting2_vis40]
+  seed:
+    values: [0, 1, 2]
+command:
+  - ${env}
+  - python
+  - ${program}
+  - sweep=settings_visibility
+  - logger=wandb
+  - logger.mode=online
+  - ${args_no_hyphens}
