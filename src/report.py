@@ -17,8 +17,9 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     result = write_report(args.multirun_dir, args.out, metric=args.metric)
     print(result["markdown"].read_text())
-    for kind in ("markdown", "csv", "plot"):
-        print(f"{kind}: {result[kind]}")
+    for kind in ("markdown", "csv", "plot", "curves"):
+        if result[kind] is not None:  # curves need logger=csv runs
+            print(f"{kind}: {result[kind]}")
 
 
 if __name__ == "__main__":

@@ -360,9 +360,12 @@ def write_report(root: str | Path, out_dir: str | Path | None = None, metric: st
     out.mkdir(parents=True, exist_ok=True)
     markdown = out / "report.md"
     markdown.write_text(to_markdown(summary))
+    from lara.analysis.curves import plot_curves  # needs the runs' metrics.csv (logger=csv)
+
     return {
         "summary": summary,
         "markdown": markdown,
         "csv": write_csv(summary, out / "report.csv"),
         "plot": plot(summary, out / "report.png"),
+        "curves": plot_curves(root, out / "curves.png"),
     }

@@ -1,0 +1,71 @@
+"""Learning curves of a sweep: val IoU and the probability gap against steps, mean over seeds.
+
+Reads each run's `metrics.csv` (written with logger=csv); runs without one are left out.
+The probability gap (mean predicted probability inside vehicles minus outside) rises before
+IoU at threshold 0.5 does, so it shows learning that IoU cannot yet see.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from lara.analysis.report import load_runs, swept_keys
+
+CURVE_METRICS = ("val/iou", "val/prob_gap")
+
+
+def read_curve(csv_path: Path, metric: str) -> dict[int, float]:
+    """{step: value} of one metric from a Lightning CSVLogger file (the last value per step)."""
+    out = {}
+    with open(csv_path, newline="") as f:
+        for row in csv.DictReader(f):
+            value = row.get(metric)
+            if value not in (None, ""):
+                out[int(row["step"])] = float(value)
+    return out
+
+
+def sweep_curves(root, metric: str) -> dict[str, dict[int, list[float]]]:
+    """{setting label: {step: [value per seed]}} for the sweep under `root`."""
+    runs = [r for r in load_runs(root) if (r.path / "metrics.csv").is_file()]
+    keys = swept_keys(runs)
+    curves: dict[str, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for run in runs:
+        label = ", ".join(f"{k}={run.overrides.get(k)}" for k in keys) or "all runs"
+        for step, value in read_curve(run.path / "metrics.csv", metric).items():
+            curves[label][step].append(value)
+    return curves
+
+
+def plot_curves(root, out_png, metrics=CURVE_METRICS) -> Path | None:
+    """One panel per metric, one line per setting (mean over seeds, band = min..max)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    per_metric = {m: sweep_curves(root, m) for m in metrics}
+    if not any(per_metric.values()):
+        return None
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
+    for ax, (metric, curves) in zip(axes[0], per_metric.items()):
+        for label, by_step in sorted(curves.items()):
+            steps = np.array(sorted(by_step))
+            values = [by_step[s] for s in steps]
+            mean = np.array([np.mean(v) for v in values])
+            ax.plot(steps, mean, marker="o", ms=3, label=f"{label} (n={max(len(v) for v in values)})")
+            ax.fill_between(steps, [min(v) for v in values], [max(v) for v in values], alpha=0.2)
+        ax.set_xlabel("training step")
+        ax.set_ylabel(metric)
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle(f"learning curves: {Path(root).name}")
+    fig.tight_layout()
+    out_png = Path(out_png)
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return out_png

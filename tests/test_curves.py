@@ -1,0 +1,34 @@
+"""Learning curves from the runs' CSV logs: mean over seeds per setting."""
+
+import json
+
+from lara.analysis.curves import plot_curves, sweep_curves
+
+
+def fake_run(root, name, overrides, rows):
+    d = root / name
+    d.mkdir(parents=True)
+    (d / "metrics.json").write_text(json.dumps({"status": "ok", "overrides": overrides}))
+    lines = ["epoch,step,train/loss,val/iou,val/prob_gap"]
+    lines += [f"0,{s},0.5,," for s, _ in rows]  # training rows carry no val metrics
+    lines += [f"0,{s},,{iou},{iou / 2}" for s, iou in rows]
+    (d / "metrics.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_curves_average_seeds_per_setting_and_plot(tmp_path):
+    fake_run(tmp_path, "a0", ["trainability=paper", "seed=0"], [(100, 0.0), (200, 0.1)])
+    fake_run(tmp_path, "a1", ["trainability=paper", "seed=1"], [(100, 0.2), (200, 0.3)])
+    fake_run(tmp_path, "b0", ["trainability=all", "seed=0"], [(100, 0.4), (200, 0.5)])
+    curves = sweep_curves(tmp_path, "val/iou")
+    assert set(curves) == {"trainability=paper", "trainability=all"}
+    assert curves["trainability=paper"][200] == [0.1, 0.3]
+    assert curves["trainability=all"][100] == [0.4]
+    png = plot_curves(tmp_path, tmp_path / "curves.png")
+    assert png.is_file() and png.stat().st_size > 1000
+
+
+def test_no_csv_logs_gives_no_plot(tmp_path):
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / "metrics.json").write_text(json.dumps({"status": "ok", "overrides": ["seed=0"]}))
+    assert plot_curves(tmp_path, tmp_path / "curves.png") is None
