@@ -152,3 +152,9 @@ def test_wandb_logger_offline_run_finishes(tmp_path):
     assert record["status"] == "ok"
     offline_runs = list((tmp_path / "wb" / "wandb").glob("offline-run-*"))
     assert len(offline_runs) == 1  # uploadable later with `wandb sync`
+
+
+def test_cli_fast_dev_run(tmp_path):
+    run_cli(["experiment=tiny", "trainer.fast_dev_run=true", "hydra.run.dir=fdr"], tmp_path)
+    record = json.loads((tmp_path / "fdr" / "metrics.json").read_text())
+    assert record["status"] == "ok" and record["global_step"] == 1
