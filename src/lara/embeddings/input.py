@@ -59,7 +59,7 @@ class RayEmbedding(nn.Module):
         return torch.cat([origins, dirs], dim=-1)
 
 
-class PluckerEmbedding(nn.Module):
+class PluckerEmbedding(RayEmbedding):
     """Plücker line coordinates [o, d, o x d] of each ray (9 ch).
 
     The cross product is taken over the last axis explicitly: the official code called
@@ -68,16 +68,11 @@ class PluckerEmbedding(nn.Module):
 
     out_dim = 9
 
-    def __init__(self, num_cameras: int | None = None):
-        super().__init__()
-
     def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8):
-        check_geometry(intrinsics, cam_to_ego)
-        h, w = feat_hw
-        dirs = ray_directions(intrinsics, cam_to_ego, h, w, stride)  # [B, C, h, w, 3]
-        origins = camera_origins(cam_to_ego)[:, :, None, None, :].expand_as(dirs)
+        rays = super().forward(intrinsics, cam_to_ego, feat_hw, stride)  # [B, C, h, w, 6]
+        origins, dirs = rays[..., :3], rays[..., 3:]
         moment = torch.linalg.cross(origins, dirs, dim=-1)
-        return torch.cat([origins, dirs, moment], dim=-1)
+        return torch.cat([rays, moment], dim=-1)
 
 
 class CameraIndexEmbedding(nn.Module):
