@@ -8,14 +8,13 @@ The expected labels are computed by SimScenes from its world in the ego frame (l
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 import sys
 
 import numpy as np
 import pytest
 
 from conftest import REPO
+from test_nuscenes_training import train_one_step
 from lara.data.batch import check_sample
 from lara.data.nuscenes import NuScenesDataModule
 from lara.data.simscenes.export import ExportedScene, main as export_main, token
@@ -126,12 +125,7 @@ def test_one_lara_training_step_runs_through_data_nuscenes_on_the_export(export_
     cmd = [sys.executable, str(REPO / "src" / "train.py"), "experiment=nuscenes_mini_smoke",
            f"data.dataroot={export_root}", f"data.cache_dir={tmp_path / 'cache'}", "trainer.fast_dev_run=1",
            "run_test=false"]
-    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="disabled")
-    out = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-3000:]
-    (metrics,) = list(tmp_path.glob("outputs/*/*/metrics.json"))
-    record = json.loads(metrics.read_text())
-    assert record["status"] == "ok" and record["global_step"] == 1
+    train_one_step(cmd, tmp_path)
 
 
 def test_an_interrupted_prepare_resumes_keeping_what_it_wrote(export_root, tmp_path, monkeypatch):

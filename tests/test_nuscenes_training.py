@@ -14,6 +14,17 @@ from conftest import REPO, compose
 from test_nuscenes_fixture import make_dataroot
 
 
+def train_one_step(cmd, cwd) -> dict:
+    """Run a train.py command that takes one step; its metrics.json must say ok, step 1."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="disabled")
+    out = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    (metrics,) = list(cwd.glob("outputs/*/*/metrics.json"))
+    record = json.loads(metrics.read_text())
+    assert record["status"] == "ok" and record["global_step"] == 1
+    return record
+
+
 @pytest.mark.parametrize("grid", ["setting1"])  # setting2: tests/test_nuscenes_export.py trains on it
 def test_one_lara_training_step_runs_through_data_nuscenes_on_the_real_fixture(grid, tmp_path):
     root = make_dataroot(tmp_path / "nuscenes")
@@ -22,12 +33,7 @@ def test_one_lara_training_step_runs_through_data_nuscenes_on_the_real_fixture(g
         f"data.dataroot={root}", "data.splits.val=[scene-0061]",  # the fixture's only complete keyframe
         "data.batch_size=1", "trainer.fast_dev_run=1", "run_test=false",
     ]
-    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="disabled")
-    out = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-3000:]
-    (metrics,) = list(tmp_path.glob("outputs/*/*/metrics.json"))
-    record = json.loads(metrics.read_text())
-    assert record["status"] == "ok" and record["global_step"] == 1
+    train_one_step(cmd, tmp_path)
     # The cache was built on the way (auto_prepare), for this grid.
     (index,) = list(root.glob("lara_cache/v1.0-mini/*/index.json"))
     header = json.loads(index.read_text())["header"]

@@ -182,7 +182,7 @@ def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: dict) -> dict
         "train_samples_per_s": trainer.global_step * dm.batch_size * trainer.world_size / max(fit_time, 1e-9),
         "fit_time_s": fit_time,
         "final": _clean(module.history[-1]) if module.history else None,
-        "best": _clean(module.best_val()) if module.best_val() else None,
+        "best": _clean(module.best_val()),
         "checkpoint_best": checkpoint.best_model_path or None,
         "checkpoint_last": checkpoint.last_model_path or None,
     }
