@@ -36,7 +36,7 @@ latents:
 decoder:
   heads: 4                 # decoder cross-attention heads (paper: 16)
   residual: true           # residual decoder cross-attention (paper: false)
-  query_dim: 128           # MLP_bev width = BEV feature channels (paper: 256)
+  query_dim: 64            # MLP_bev width = BEV feature channels (paper: 256)
   query_downsample: 2      # queries on a grid q times coarser, upsampled before the BEV CNN (paper: 1)
   bev_cnn_width: 16        # BEV CNN stem width (paper/LSS: 64)
 azimuth_bias:
@@ -69,7 +69,10 @@ hydra:
   job:
     config:
       override_dirname:
-        exclude_keys: [sweep, launcher, hydra.sweep.dir, data.dataroot, logger.mode, hydra.launcher.partition]
+        # Keys that do not change a point's result stay out of its dir name, so re-running a sweep
+        # with another logger or without progress bars still finds (and skips) its finished points.
+        exclude_keys: [sweep, launcher, hydra.sweep.dir, data.dataroot, logger, logger.mode,
+                       trainer.enable_progress_bar, hydra.launcher.partition]
   job_logging:
     root:
       level: INFO

@@ -1,11 +1,14 @@
 # @package _global_
 # CPU twin of Table 2 (left) + PETR on SimScenes with the CPU demo model.
-#   python src/train.py -m sweep=input_embeddings_cpu             # 10 points, about 110 min on 2 cores
+#   python src/train.py -m sweep=input_embeddings_cpu             # 10 points, about 100 min on 2 cores
 #   python src/report.py multirun/input_embeddings_cpu
 sweep_name: input_embeddings_cpu
-max_minutes: 9                   # fit budget per point: 110 min / 10 points, minus start-up and test
+# Each point trains the CPU demo as `python src/train.py` does (full val and test splits) but for
+# 2,500 steps instead of 3,000, so that 10 points fit in about 2 hours; max_minutes is only a
+# safety cap (110 min / points) for a slow machine: a capped point shows in the report's steps.
+max_minutes: 11
 trainer:
-  limit_val_batches: 16
+  max_steps: 2500
 
 hydra:
   sweep:

@@ -1,10 +1,11 @@
 # @package _global_
 # CPU twin of Fig. 3 on SimScenes: sensitivity to the latent width M around the CPU demo model.
-#   python src/train.py -m sweep=sensitivity_M_cpu             # 8 points, about 110 min on 2 cores
+#   python src/train.py -m sweep=sensitivity_M_cpu             # 8 points, about 80 min on 2 cores
 sweep_name: sensitivity_M_cpu
-max_minutes: 11                  # fit budget per point: 110 min / 8 points, minus start-up and test
-trainer:
-  limit_val_batches: 16
+# Each point trains the CPU demo as `python src/train.py` does (same steps, full val and test
+# splits), so every point compares step for step with the default run; max_minutes is only a
+# safety cap (110 min / points) for a slow machine: a capped point says so in its final step.
+max_minutes: 13
 
 hydra:
   sweep:

@@ -2,11 +2,12 @@
 # CPU twin of Table 1 on SimScenes: the visibility rule (vis > 0 % vs > 40 %) on the CPU grid.
 # The paper's Setting 1 / 2 grids (400 x 200, 200 x 200 cells) are out of a CPU budget, so only the
 # visibility axis is reproduced here; the paper column shows the Setting 2 numbers.
-#   python src/train.py -m sweep=settings_visibility_cpu          # 4 points, about 110 min on 2 cores
+#   python src/train.py -m sweep=settings_visibility_cpu          # 4 points, about 45 min on 2 cores
 sweep_name: settings_visibility_cpu
-max_minutes: 24                  # fit budget per point: 110 min / 4 points, minus start-up and test
-trainer:
-  limit_val_batches: 16
+# Each point trains the CPU demo as `python src/train.py` does (same steps, full val and test
+# splits), so every point compares step for step with the default run; max_minutes is only a
+# safety cap (110 min / points) for a slow machine: a capped point says so in its final step.
+max_minutes: 27
 
 hydra:
   sweep:

@@ -1,12 +1,12 @@
 # @package _global_
 # The trainability options of the CPU demo (README, "Trainability options"): the paper's recipe,
-# azimuth bias + latent init std, and all three (the CPU default), 2 seeds, a fixed number of
-# steps per point so the learning curves compare step for step.
-#   python src/train.py -m sweep=trainability_cpu        # 6 points, about 35 min on 2 cores
+# each option alone, azimuth bias + latent init std, and all three (the CPU default), 2 seeds, a
+# fixed number of steps per point so the learning curves compare step for step.
+#   python src/train.py -m sweep=trainability_cpu        # 12 points, about 60 min on 2 cores
 #   python src/report.py multirun/trainability_cpu
 sweep_name: trainability_cpu
 run_test: false
-max_minutes: 10                   # safety cap per point; 1200 steps take about 5-6 min
+max_minutes: 9                    # safety cap per point; 1200 steps take about 5 min
 trainer:
   max_steps: 1200
   max_epochs: 100
@@ -18,5 +18,5 @@ hydra:
     dir: multirun/${sweep_name}
   sweeper:
     params:
-      trainability: paper,azimuth_std,all
+      trainability: paper,init_std,residual,azimuth,azimuth_std,all
       seed: 0,1

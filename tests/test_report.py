@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def write_run(root: Path, overrides: list[str], iou: float | None, status: str = "ok",
-              sweep_name: str = "input_embeddings", error: str | None = None) -> Path:
+              sweep_name: str = "input_embeddings", error: str | None = None, steps: int = 2500) -> Path:
     run_dir = root / ",".join(overrides)
     run_dir.mkdir(parents=True)
     metrics = {
@@ -34,6 +34,7 @@ def write_run(root: Path, overrides: list[str], iou: float | None, status: str =
         "best": None if iou is None else {"val/iou": iou, "val/iou_vis40": iou + 0.02},
         "final": None if iou is None else {"val/iou": iou - 0.01},
         "test": None,
+        "global_step": None if iou is None else steps,
     }
     (run_dir / "metrics.json").write_text(json.dumps(metrics))
     return run_dir
@@ -43,7 +44,7 @@ def write_run(root: Path, overrides: list[str], iou: float | None, status: str =
 def embedding_sweep(tmp_path):
     root = tmp_path / "multirun" / "input_embeddings"
     write_run(root, ["input_emb=rays", "seed=0"], 0.30)
-    write_run(root, ["input_emb=rays", "seed=1"], 0.34)
+    write_run(root, ["input_emb=rays", "seed=1"], 0.34, steps=2310)  # stopped early by max_minutes
     write_run(root, ["input_emb=fourier", "seed=0"], 0.20)
     write_run(root, ["input_emb=fourier", "seed=1"], None, status="failed",
               error="RuntimeError: fail_for_test\nTraceback ...")
@@ -81,9 +82,9 @@ def test_rows_average_over_seeds_and_count_failures(embedding_sweep):
 
 def test_markdown_shows_ours_beside_the_paper_and_lists_failures(embedding_sweep):
     text = to_markdown(summarise(load_runs(embedding_sweep), name="input_embeddings"))
-    assert "| rays | 32.0 ± 2.8 | 34.0 ± 2.8 | 2 | 0 | 0 | 35.4 |" in text
-    assert "| fourier | 20.0 | 22.0 | 1 | 1 | 0 | 30.5 |" in text
-    assert "| petr | — | — | 0 | 0 | 1 | 34.8 |" in text
+    assert "| rays | 32.0 ± 2.8 | 34.0 ± 2.8 | 2 | 2,310–2,500 | 0 | 0 | 35.4 |" in text
+    assert "| fourier | 20.0 | 22.0 | 1 | 2,500 | 1 | 0 | 30.5 |" in text
+    assert "| petr | — | — | 0 | — | 0 | 1 | 34.8 |" in text
     assert "`input_emb=fourier seed=1`: RuntimeError: fail_for_test" in text
 
 
@@ -95,6 +96,7 @@ def test_write_report_creates_markdown_csv_and_png(embedding_sweep, tmp_path):
     assert [r["input_emb"] for r in rows] == ["rays", "fourier", "petr"]
     assert float(rows[0]["iou_mean"]) == pytest.approx(32.0)
     assert rows[1]["failed"] == "1" and rows[0]["paper_iou"] == "35.4"
+    assert (rows[0]["steps_min"], rows[0]["steps_max"], rows[2]["steps_min"]) == ("2310", "2500", "")
     assert out["summary"].name == "input_embeddings"  # from metrics.json sweep_name
 
 

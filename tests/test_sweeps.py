@@ -155,7 +155,9 @@ def metrics_of(sweep_dir: Path) -> dict[str, dict]:
 def tiny_sweep(tmp_path_factory):
     """A 2-point sweep whose second point fails on purpose (fail_for_test=true)."""
     sweep_dir = tmp_path_factory.mktemp("multirun") / "tiny"
-    result = train("fail_for_test=false,true", f"hydra.sweep.dir={sweep_dir}")
+    # logger and progress-bar overrides stay out of the dir names (checked below).
+    result = train("fail_for_test=false,true", "logger=none", "trainer.enable_progress_bar=false",
+                   f"hydra.sweep.dir={sweep_dir}")
     assert result.returncode == 0, result.stderr[-3000:]
     return sweep_dir
 

@@ -9,7 +9,7 @@ metric:
   goal: maximize
 parameters:
   trainability:
-    values: [paper, azimuth_std, all]
+    values: [paper, init_std, residual, azimuth, azimuth_std, all]
   seed:
     values: [0, 1]
 command:

@@ -80,6 +80,14 @@ class Row:
     n_missing: int
     paper: float | None
     secondary: list[float] = field(default_factory=list)  # val/iou_vis40 alongside
+    steps: list[int] = field(default_factory=list)  # training steps of each ok run (a max_minutes cap shows here)
+
+    @property
+    def steps_label(self) -> str:
+        if not self.steps:
+            return "—"
+        lo, hi = min(self.steps), max(self.steps)
+        return f"{lo:,}" if lo == hi else f"{lo:,}–{hi:,}"
 
     @property
     def label(self) -> str:
@@ -206,6 +214,7 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
         members = groups[setting]
         ok = [r for r in members if r.status == "ok"]
         values, extra = [], []
+        steps = [int(r.metrics["global_step"]) for r in ok if r.metrics.get("global_step") is not None]
         for r in ok:
             v = metric_value(r.metrics, metric)
             if v is None:
@@ -223,6 +232,7 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
                 n_missing=sum(r.status not in ("ok", "failed") for r in members),
                 paper=paper,
                 secondary=extra,
+                steps=steps,
             )
         )
     return Summary(
@@ -251,13 +261,13 @@ def to_markdown(summary: Summary) -> str:
         "",
         f"Metric: `{summary.metric}` in %, mean ± std over seeds; {summary.num_runs} runs in total.",
         "",
-        f"| {head} | IoU (ours) | IoU vis>40% (ours) | runs | failed | missing | paper (nuScenes) |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        f"| {head} | IoU (ours) | IoU vis>40% (ours) | runs | steps | failed | missing | paper (nuScenes) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for row in summary.rows:
         paper = f"{row.paper:.1f}" if row.paper is not None else "—"
         lines.append(
-            f"| {row.label} | {_pm(row.values)} | {_pm(row.secondary)} | {row.n_ok} | {row.n_failed} "
+            f"| {row.label} | {_pm(row.values)} | {_pm(row.secondary)} | {row.n_ok} | {row.steps_label} | {row.n_failed} "
             f"| {row.n_missing} | {paper} |"
         )
     notes = [PAPER_FINDINGS[k] for k in summary.keys if k in PAPER_FINDINGS]
@@ -280,7 +290,7 @@ def to_markdown(summary: Summary) -> str:
 def write_csv(summary: Summary, path: str | Path) -> Path:
     path = Path(path)
     columns = [*(summary.keys or ["setting"]), "iou_mean", "iou_std", "iou_vis40_mean", "iou_vis40_std",
-               "runs", "failed", "missing", "paper_iou"]
+               "runs", "steps_min", "steps_max", "failed", "missing", "paper_iou"]
     with path.open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(columns)
@@ -291,7 +301,7 @@ def write_csv(summary: Summary, path: str | Path) -> Path:
                 _fmt(row.mean), _fmt(row.std),
                 _fmt(statistics.fmean(sec) if sec else math.nan),
                 _fmt(statistics.stdev(sec) if len(sec) > 1 else math.nan),
-                row.n_ok, row.n_failed, row.n_missing,
+                row.n_ok, min(row.steps, default=""), max(row.steps, default=""), row.n_failed, row.n_missing,
                 "" if row.paper is None else row.paper,
             ])
     return path

@@ -127,6 +127,12 @@ class LaRa(nn.Module):
         cells = torch.as_tensor(query_grid.cell_centres(), dtype=torch.float32).reshape(-1, 2)
         self.register_buffer("query_home", horizontal_unit(cells), persistent=False)  # [Xq*Yq, 2]
 
+        # Both CNNs run channels-last (NHWC): measured on the 2-core CPU with the demo sizes, the
+        # BEV CNN's forward + backward takes 0.087 s instead of 0.145 s and the image encoder's
+        # 0.049 s instead of 0.066 s (oneDNN), and cuDNN prefers NHWC for bf16 convolutions too.
+        # Only the 4-D conv weights change layout; state dicts load either way.
+        self.to(memory_format=torch.channels_last)
+
     # ------------------------------------------------------------------ options
 
     def set_azimuth_bias_scale(self, s: float) -> None:
@@ -164,7 +170,7 @@ class LaRa(nn.Module):
         self._check_inputs(images, intrinsics, cam_to_ego)
         b, c = images.shape[:2]
 
-        feats = self.encoder(images.flatten(0, 1))  # [B*C, c, h, w]
+        feats = self.encoder(images.flatten(0, 1).contiguous(memory_format=torch.channels_last))  # [B*C, c, h, w]
         h, w = feats.shape[-2:]
         feats = feats.view(b, c, -1, h, w).permute(0, 1, 3, 4, 2).reshape(b, c * h * w, -1)  # [B, C*h*w, c]
         stride = self.encoder.stride
@@ -194,7 +200,7 @@ class LaRa(nn.Module):
         out = self.decoder_block(queries, latents, decoder_bias, return_attention)
         bev, decoder_attention = out if return_attention else (out, None)
 
-        bev = bev.transpose(1, 2).reshape(b, -1, xq, yq)  # [B, p, Xq, Yq]
+        bev = bev.reshape(b, xq, yq, -1).permute(0, 3, 1, 2)  # [B, p, Xq, Yq], channels-last strides
         if (xq, yq) != self.grid.shape:
             bev = F.interpolate(bev, size=self.grid.shape, mode="bilinear", align_corners=False)
         logits = self.bev_cnn(bev)  # [B, T, X, Y]
