@@ -187,14 +187,37 @@ def test_rerun_fills_in_only_the_missing_point(tiny_sweep, tmp_path):
     sweep_dir = tmp_path / "tiny"
     shutil.copytree(tiny_sweep, sweep_dir)
     shutil.rmtree(sweep_dir / "experiment=tiny,fail_for_test=True")  # as if that point never ran
-    ok_before = (sweep_dir / "experiment=tiny,fail_for_test=False" / "metrics.json").read_text()
+    ok_path = sweep_dir / "experiment=tiny,fail_for_test=False" / "metrics.json"
+    record = json.loads(ok_path.read_text())
+    del record["config"]  # as written before metrics.json recorded the config: kept, with a warning
+    ok_path.write_text(json.dumps(record))
+    ok_before = ok_path.read_text()
     result = train("fail_for_test=false,true", f"hydra.sweep.dir={sweep_dir}")
     assert result.returncode == 0, result.stderr[-3000:]
     # The finished point was skipped (its record is byte for byte the old one), the missing one ran.
     assert (sweep_dir / "experiment=tiny,fail_for_test=False" / "metrics.json").read_text() == ok_before
     assert metrics_of(sweep_dir)["experiment=tiny,fail_for_test=True"]["status"] == "failed"
-    assert "skipping" in result.stderr + result.stdout
+    assert "skipping" in result.stderr + result.stdout and "cannot be checked" in result.stderr + result.stdout
     assert len(load_runs(sweep_dir)) == 2
+
+
+def test_rerun_redoes_a_finished_point_whose_config_changed(tiny_sweep, tmp_path):
+    """A default changed since a point finished (same dir name, other config): it runs again."""
+    import shutil
+
+    sweep_dir = tmp_path / "tiny"
+    shutil.copytree(tiny_sweep, sweep_dir)
+    ok_path = sweep_dir / "experiment=tiny,fail_for_test=False" / "metrics.json"
+    record = json.loads(ok_path.read_text())
+    lr = record["config"]["optim.lr"]
+    assert record["config"]["seed"] == 0 and "logger.kind" not in record["config"]  # loggers do not count
+    record["config"]["optim.lr"] = 123.0  # as if made when the default lr was 123
+    ok_path.write_text(json.dumps(record))
+    result = train("fail_for_test=false", f"hydra.sweep.dir={sweep_dir}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "re-running" in result.stderr + result.stdout and f"optim.lr: 123.0 -> {lr!r}" in result.stderr + result.stdout
+    rerun = json.loads(ok_path.read_text())
+    assert rerun["status"] == "ok" and rerun["config"]["optim.lr"] == lr
 
 
 def test_joblib_runs_two_points_in_parallel(tmp_path):

@@ -7,6 +7,7 @@ normally so the sweep goes on; a single run re-raises.
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import math
@@ -29,6 +30,12 @@ log = logging.getLogger(__name__)
 HPARAM_KEYS = (
     "latents.N", "latents.M", "latents.L", "seed", "azimuth_bias.kappa", "latents.init_std",
     "decoder.residual", "data.min_visibility",
+)
+# Config keys that cannot change a run's result: a finished sweep point whose recorded config
+# differs from the current one only in these is still finished.
+RESULT_NEUTRAL_KEYS = (
+    "name", "sweep_name", "logger", "trainer.enable_progress_bar", "data.cache_dir", "data.dataroot",
+    "data.render_processes", "data.num_workers", "resume_finished", "max_minutes", "callbacks",
 )
 
 
@@ -67,6 +74,39 @@ def read_json(path: Path) -> dict | None:
         return None
 
 
+def result_config(cfg: DictConfig) -> dict:
+    """The run's resolved config as flat dotted keys, without RESULT_NEUTRAL_KEYS."""
+    cfg = copy.deepcopy(cfg)
+    OmegaConf.set_struct(cfg, False)
+    for key in RESULT_NEUTRAL_KEYS:  # dropped before resolving: some (cache_dir) need Hydra's runtime
+        parent, _, leaf = key.rpartition(".")
+        node = OmegaConf.select(cfg, parent) if parent else cfg
+        if isinstance(node, DictConfig) and leaf in node:
+            node.pop(leaf)
+    flat = {}
+
+    def walk(prefix: str, value) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), v)
+        else:
+            flat[prefix] = value
+
+    walk("", OmegaConf.to_container(cfg, resolve=True))
+    return json.loads(json.dumps(flat, default=str))  # as metrics.json will hold it
+
+
+def config_changes(recorded: dict, current: dict) -> list[str]:
+    """'key: old -> new' for every key whose value differs between two result_config()s."""
+    changes = []
+    for key in sorted(set(recorded) | set(current)):
+        old = repr(recorded[key]) if key in recorded else "(unset)"
+        new = repr(current[key]) if key in current else "(unset)"
+        if old != new:
+            changes.append(f"{key}: {old} -> {new}")
+    return changes
+
+
 def check_checkpoint(path) -> Path:
     """A missing or unreadable checkpoint is named before any work starts."""
     p = Path(str(path)).expanduser()
@@ -89,9 +129,19 @@ def train(cfg: DictConfig) -> dict:
     output_dir.mkdir(parents=True, exist_ok=True)
     metrics_path = output_dir / "metrics.json"
     previous = read_json(metrics_path)
+    config = result_config(cfg)
     if multirun and cfg.resume_finished and previous and previous.get("status") == "ok":
-        log.info("skipping %s: it already finished (status ok); resume_finished=false reruns it", output_dir)
-        return previous
+        recorded = previous.get("config")
+        if recorded is None:  # written before metrics.json recorded the config
+            log.warning("skipping %s: it already finished, but its config was not recorded so it cannot be "
+                        "checked against this one; resume_finished=false reruns it", output_dir)
+            return previous
+        changes = config_changes(recorded, config)
+        if not changes:
+            log.info("skipping %s: it already finished (status ok); resume_finished=false reruns it", output_dir)
+            return previous
+        log.warning("re-running %s: its finished result was made with another config (%s)",
+                    output_dir, "; ".join(changes[:5]) + (f"; and {len(changes) - 5} more" if len(changes) > 5 else ""))
 
     record = {
         "status": "running",
@@ -100,6 +150,7 @@ def train(cfg: DictConfig) -> dict:
         "sweep_name": cfg.sweep_name,
         "choices": {k: choices.get(k) for k in ("data", "grid", "encoder", "input_emb", "query", "experiment", "trainer")},
         "hparams": {k: select(cfg, k) for k in HPARAM_KEYS},
+        "config": config,  # what resume compares before skipping a finished point
         "best": None,
         "final": None,
         "test": None,
