@@ -1,16 +1,23 @@
 # @package _global_
-# CPU twin of Fig. 3 on SimScenes: sensitivity to the number of latents N around the CPU demo model.
-#   python src/train.py -m sweep=sensitivity_N_cpu             # 8 points, about 80 min on 2 cores
+# CPU twin of Fig. 3 on SimScenes: sensitivity to the number of latents N around the CPU demo model
+# (default N = 128).
+#   python src/train.py -m sweep=sensitivity_N_cpu             # 6 points, about 60 min on 2 cores
+#   python src/report.py multirun/sensitivity_N_cpu
 sweep_name: sensitivity_N_cpu
-# Each point trains the CPU demo as `python src/train.py` does (same steps, full val and test
-# splits), so every point compares step for step with the default run; max_minutes is only a
-# safety cap (110 min / points) for a slow machine: a capped point says so in its final step.
+# Each point trains the CPU demo as `python src/train.py` does (full val and test splits) but for
+# 2,500 steps instead of 3,000, as input_embeddings_cpu does: its N = 128 points are the same
+# config as that sweep's `rays` points. Three values of N (a quarter, one and two times the
+# default) keep the sweep to about an hour; a grid on the command line replaces this one:
+#   python src/train.py -m sweep=sensitivity_N_cpu latents.N=16,32,64,128,256
+# max_minutes is only a safety cap for a slow machine: a capped point shows in the report's steps.
 max_minutes: 13
+trainer:
+  max_steps: 2500
 
 hydra:
   sweep:
     dir: multirun/${sweep_name}
   sweeper:
     params:
-      latents.N: 32,64,128,256
+      latents.N: 32,128,256
       seed: 0,1

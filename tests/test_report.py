@@ -16,6 +16,7 @@ from lara.analysis.report import (
     summarise,
     swept_keys,
     to_markdown,
+    to_mermaid,
     write_report,
 )
 
@@ -86,6 +87,25 @@ def test_markdown_shows_ours_beside_the_paper_and_lists_failures(embedding_sweep
     assert "| fourier | 20.0 | 22.0 | 1 | 2,500 | 1 | 0 | 30.5 |" in text
     assert "| petr | — | — | 0 | — | 0 | 1 | 34.8 |" in text
     assert "`input_emb=fourier seed=1`: RuntimeError: fail_for_test" in text
+
+
+def test_mermaid_chart_plots_the_means_beside_the_paper(embedding_sweep, tmp_path):
+    summary = summarise(load_runs(embedding_sweep), name="input_embeddings")
+    chart = to_mermaid(summary).splitlines()
+    assert chart[:2] == ["```mermaid", "xychart-beta"] and chart[-1] == "```"
+    # petr has no finished run, so it has no bar; the paper line follows the same rows.
+    assert '    x-axis "input_emb" ["rays", "fourier"]' in chart
+    assert "    bar [32.0, 20.0]" in chart and "    line [35.4, 30.5]" in chart
+    assert "    y-axis \"best.val/iou (%)\" 0 --> 40" in chart
+    assert "```mermaid" in write_report(embedding_sweep, tmp_path / "r")["markdown"].read_text()
+
+
+def test_mermaid_chart_of_a_numeric_key_is_a_line_without_paper(tmp_path):
+    for n, iou in [(128, 0.2), (32, 0.1)]:
+        write_run(tmp_path, [f"latents.N={n}", "seed=0"], iou, sweep_name="sensitivity_N")
+    chart = to_mermaid(summarise(load_runs(tmp_path), name="sensitivity_N"))
+    assert '"latents.N" ["32", "128"]' in chart and "    line [10.0, 20.0]" in chart
+    assert "bar [" not in chart and chart.count("line [") == 1  # Fig. 3 has no numbers to draw
 
 
 def test_write_report_creates_markdown_csv_and_png(embedding_sweep, tmp_path):

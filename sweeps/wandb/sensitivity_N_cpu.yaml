@@ -9,7 +9,7 @@ metric:
   goal: maximize
 parameters:
   latents.N:
-    values: [32, 64, 128, 256]
+    values: [32, 128, 256]
   seed:
     values: [0, 1]
 command:

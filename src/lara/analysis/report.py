@@ -287,6 +287,39 @@ def to_markdown(summary: Summary) -> str:
     return "\n".join(lines) + "\n"
 
 
+def to_mermaid(summary: Summary) -> str:
+    """The plot as a Mermaid `xychart-beta` block: text that GitHub renders as a chart.
+
+    It lets report.md (and the README tables copied from it) carry the plot without committing
+    a generated image. Mermaid has no error bars or legend: the title names the series and the
+    table beside it carries the std. Ours are bars (categorical) or a line (numeric key); the
+    paper's numbers are a line, drawn only when every row has one (a line cannot skip a point).
+    """
+    rows = [r for r in summary.rows if r.n_ok]
+    if not rows:
+        return ""
+    labels = ", ".join(f'"{r.label}"' for r in rows)
+    ours = ", ".join(f"{r.mean:.1f}" for r in rows)
+    paper = [r.paper for r in rows]
+    with_paper = all(p is not None for p in paper)
+    top = max([r.mean for r in rows] + ([p for p in paper if p is not None] if with_paper else []))
+    numeric = is_numeric(summary)
+    series = "line = ours (mean over seeds)" if numeric else "bars = ours (mean over seeds)"
+    if with_paper:
+        series += ", line = paper (nuScenes)"
+    lines = [
+        "```mermaid",
+        "xychart-beta",
+        f'    title "{summary.name}: {series}"',
+        f'    x-axis "{" / ".join(summary.keys) or "setting"}" [{labels}]',
+        f'    y-axis "{summary.metric} (%)" 0 --> {10 * math.ceil(top / 10 + 0.25):.0f}',
+        f"    {'line' if numeric else 'bar'} [{ours}]",
+    ]
+    if with_paper:
+        lines.append(f"    line [{', '.join(f'{p:.1f}' for p in paper)}]")
+    return "\n".join(lines + ["```"]) + "\n"
+
+
 def write_csv(summary: Summary, path: str | Path) -> Path:
     path = Path(path)
     columns = [*(summary.keys or ["setting"]), "iou_mean", "iou_std", "iou_vis40_mean", "iou_vis40_std",
@@ -362,14 +395,15 @@ def plot(summary: Summary, path: str | Path) -> Path:
 
 
 def write_report(root: str | Path, out_dir: str | Path | None = None, metric: str = DEFAULT_METRIC) -> dict:
-    """Table (report.md, report.csv) and plot (report.png) for the sweep under `root`."""
+    """Table and Mermaid chart (report.md), table (report.csv) and plot (report.png) of a sweep."""
     root = Path(root)
     runs = load_runs(root)
     summary = summarise(runs, metric=metric, name=sweep_name(runs, root))
     out = Path(out_dir) if out_dir is not None else root
     out.mkdir(parents=True, exist_ok=True)
     markdown = out / "report.md"
-    markdown.write_text(to_markdown(summary))
+    chart = to_mermaid(summary)
+    markdown.write_text(to_markdown(summary) + (f"\n{chart}" if chart else ""))
     from lara.analysis.curves import plot_curves  # needs the runs' metrics.csv (logger=csv)
 
     return {
