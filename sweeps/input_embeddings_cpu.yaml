@@ -5,8 +5,9 @@
 sweep_name: input_embeddings_cpu
 # Each point trains the CPU demo as `python src/train.py` does (full val and test splits) but for
 # 2,500 steps instead of 3,000, so that 10 points fit in about 2 hours; max_minutes is only a
-# safety cap (110 min / points) for a slow machine: a capped point shows in the report's steps.
-max_minutes: 11
+# safety cap (120 min / points) for a slow machine: a capped point shows in the report's steps.
+# (11 min capped the first `rays` point at step 2,343 on a busy day: 2,500 steps took 9.5-11 min.)
+max_minutes: 12
 trainer:
   max_steps: 2500
 

@@ -23,7 +23,7 @@ CONF = REPO / "conf"
 SWEEPS = sorted((REPO / "sweeps").glob("*.yaml"))
 CPU_SWEEPS = [p for p in SWEEPS if p.stem.endswith("_cpu")]
 PAPER_SWEEPS = [p for p in SWEEPS if not p.stem.endswith("_cpu")]
-CPU_BUDGET_MIN = 110  # each CPU-scale sweep must finish in about 2 h on a 2-core machine
+CPU_BUDGET_MIN = 120  # each CPU-scale sweep must finish in about 2 h on a 2-core machine
 
 
 def grid_of(path: Path) -> dict[str, list[str]]:
