@@ -108,6 +108,22 @@ def test_mermaid_chart_of_a_numeric_key_is_a_line_without_paper(tmp_path):
     assert "bar [" not in chart and chart.count("line [") == 1  # Fig. 3 has no numbers to draw
 
 
+def test_runs_stopped_at_different_steps_get_a_step_matched_table(tmp_path):
+    # Validations every 500 steps; the cap stopped the costlier embedding at step 2,343.
+    curves = {("rays", 0): {500: 0.0, 1000: 0.1, 1500: 0.3, 2000: 0.2, 2343: 0.25},
+              ("rays", 1): {500: 0.0, 1000: 0.2, 1500: 0.2, 2000: 0.4, 2500: 0.5},
+              ("petr", 0): {500: 0.1, 1000: 0.1, 1500: 0.1, 2000: 0.1, 2500: 0.6}}
+    for (emb, seed), curve in curves.items():
+        run = write_run(tmp_path, [f"input_emb={emb}", f"seed={seed}"], max(curve.values()), steps=max(curve))
+        rows = ["epoch,step,train/loss,val/iou"] + [f"0,{s},0.5," for s in curve]
+        rows += [f"0,{s},,{v}" for s, v in curve.items()]
+        (run / "metrics.csv").write_text("\n".join(rows) + "\n")
+    text = write_report(tmp_path)["markdown"].read_text()
+    assert "best `val/iou` up to step 2,000" in text
+    assert "| rays | 35.0 ± 7.1 | 2 |" in text  # best up to 2,000: 0.3 and 0.4
+    assert "| petr | 10.0 | 1 |" in text
+
+
 def test_write_report_creates_markdown_csv_and_png(embedding_sweep, tmp_path):
     out = write_report(embedding_sweep, tmp_path / "report")
     assert out["plot"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

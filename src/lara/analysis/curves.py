@@ -41,6 +41,30 @@ def sweep_curves(root, metric: str) -> dict[str, dict[int, list[float]]]:
     return curves
 
 
+def step_matched(root, metric: str = "val/iou") -> tuple[int, dict[tuple, list[float]]] | None:
+    """Each finished run's best `metric` up to the last validation step that every run reached.
+
+    A `max_minutes` cap stops runs at different steps (a costlier embedding gets fewer), so the
+    report's main table compares equal wall-clock budgets; this compares step for step. Returns
+    (that step, {setting: [value per seed]}), settings keyed as `report.summarise` keys its rows;
+    None when runs lack CSV logs or share no validation step.
+    """
+    runs = [r for r in load_runs(root) if r.status == "ok"]
+    if not runs or not all((r.path / "metrics.csv").is_file() for r in runs):
+        return None
+    curves = [read_curve(r.path / "metrics.csv", metric) for r in runs]
+    common = set.intersection(*(set(c) for c in curves))
+    if not common:
+        return None
+    step = max(common)
+    keys = swept_keys(runs)
+    values: dict[tuple, list[float]] = defaultdict(list)
+    for run, curve in zip(runs, curves):
+        setting = tuple((k, run.overrides.get(k, "")) for k in keys)
+        values[setting].append(max(v for s, v in curve.items() if s <= step))
+    return step, dict(values)
+
+
 def plot_curves(root, out_png, metrics=CURVE_METRICS) -> Path | None:
     """One panel per metric, one line per setting (mean over seeds, band = min..max)."""
     import matplotlib

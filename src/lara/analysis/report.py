@@ -320,6 +320,24 @@ def to_mermaid(summary: Summary) -> str:
     return "\n".join(lines + ["```"]) + "\n"
 
 
+def step_matched_markdown(summary: Summary, step: int, values: dict[tuple, list[float]]) -> str:
+    """The table of `curves.step_matched`: best IoU up to a step that every run reached."""
+    head = " / ".join(summary.keys) if summary.keys else "setting"
+    lines = [
+        f"### Step for step: best `{summary.metric.split('.', 1)[1]}` up to step {step:,}",
+        "",
+        f"The runs stopped at different steps (a `max_minutes` cap); step {step:,} is the last validation",
+        "that every run reached. In %, mean ± std over seeds.",
+        "",
+        f"| {head} | IoU (ours) up to step {step:,} | runs |",
+        "| --- | ---: | ---: |",
+    ]
+    for row in summary.rows:
+        ours = [100.0 * v for v in values.get(row.setting, [])]
+        lines.append(f"| {row.label} | {_pm(ours)} | {len(ours)} |")
+    return "\n".join(lines) + "\n"
+
+
 def write_csv(summary: Summary, path: str | Path) -> Path:
     path = Path(path)
     columns = [*(summary.keys or ["setting"]), "iou_mean", "iou_std", "iou_vis40_mean", "iou_vis40_std",
@@ -402,9 +420,16 @@ def write_report(root: str | Path, out_dir: str | Path | None = None, metric: st
     out = Path(out_dir) if out_dir is not None else root
     out.mkdir(parents=True, exist_ok=True)
     markdown = out / "report.md"
+    from lara.analysis.curves import plot_curves, step_matched  # need the runs' metrics.csv (logger=csv)
+
     chart = to_mermaid(summary)
-    markdown.write_text(to_markdown(summary) + (f"\n{chart}" if chart else ""))
-    from lara.analysis.curves import plot_curves  # needs the runs' metrics.csv (logger=csv)
+    text = to_markdown(summary) + (f"\n{chart}" if chart else "")
+    stopped_apart = len({s for row in summary.rows for s in row.steps}) > 1
+    if stopped_apart and metric.startswith("best."):  # add the step-for-step comparison
+        matched = step_matched(root, metric.split(".", 1)[1])
+        if matched is not None:
+            text += "\n" + step_matched_markdown(summary, *matched)
+    markdown.write_text(text)
 
     return {
         "summary": summary,
