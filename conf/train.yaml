@@ -72,7 +72,7 @@ hydra:
         # Keys that do not change a point's result stay out of its dir name, so re-running a sweep
         # with another logger or without progress bars still finds (and skips) its finished points.
         exclude_keys: [sweep, launcher, hydra.sweep.dir, data.dataroot, logger, logger.mode,
-                       trainer.enable_progress_bar, hydra.launcher.partition]
+                       trainer.enable_progress_bar, hydra.launcher.partition, resume_finished]
   job_logging:
     root:
       level: INFO

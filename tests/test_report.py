@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from lara.analysis.report import (
+    NON_FACTOR_KEYS,
     PAPER_IOU,
     is_numeric,
     load_runs,
@@ -66,6 +67,17 @@ def test_seed_is_not_a_swept_key(embedding_sweep):
     runs = load_runs(embedding_sweep)
     assert len(runs) == 5
     assert swept_keys(runs) == ["input_emb"]
+
+
+def test_keys_kept_out_of_dir_names_are_not_factors(tmp_path):
+    from omegaconf import OmegaConf
+
+    train_cfg = OmegaConf.load(REPO / "conf" / "train.yaml")
+    assert set(train_cfg.hydra.job.config.override_dirname.exclude_keys) <= set(NON_FACTOR_KEYS)
+    # One point re-run with another logger and resume_finished=false: still one factor.
+    write_run(tmp_path, ["input_emb=rays", "seed=0", "logger=csv"], 0.3)
+    write_run(tmp_path, ["input_emb=petr", "seed=0", "logger=none", "resume_finished=false"], 0.2)
+    assert swept_keys(load_runs(tmp_path)) == ["input_emb"]
 
 
 def test_rows_average_over_seeds_and_count_failures(embedding_sweep):

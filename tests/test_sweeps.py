@@ -16,7 +16,7 @@ from hydra.utils import instantiate
 from nbclient import NotebookClient
 from omegaconf import OmegaConf
 
-from lara.analysis.report import load_runs, summarise, write_report
+from lara.analysis.report import load_runs, summarise, swept_keys, write_report
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf"
@@ -218,6 +218,22 @@ def test_rerun_redoes_a_finished_point_whose_config_changed(tiny_sweep, tmp_path
     assert "re-running" in result.stderr + result.stdout and f"optim.lr: 123.0 -> {lr!r}" in result.stderr + result.stdout
     rerun = json.loads(ok_path.read_text())
     assert rerun["status"] == "ok" and rerun["config"]["optim.lr"] == lr
+
+
+def test_resume_finished_false_reruns_a_finished_point_in_its_own_dir(tiny_sweep, tmp_path):
+    import shutil
+
+    sweep_dir = tmp_path / "tiny"
+    shutil.copytree(tiny_sweep, sweep_dir)
+    ok_path = sweep_dir / "experiment=tiny,fail_for_test=False" / "metrics.json"
+    before = ok_path.stat().st_mtime_ns
+    result = train("fail_for_test=false", "resume_finished=false", f"hydra.sweep.dir={sweep_dir}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "skipping" not in result.stderr + result.stdout
+    assert ok_path.stat().st_mtime_ns > before and json.loads(ok_path.read_text())["status"] == "ok"
+    # The switch is not part of the point's name, nor a factor of the report.
+    assert {p.name for p in sweep_dir.iterdir() if p.is_dir()} == set(metrics_of(tiny_sweep))
+    assert swept_keys(load_runs(sweep_dir)) == ["fail_for_test"]
 
 
 def test_joblib_runs_two_points_in_parallel(tmp_path):

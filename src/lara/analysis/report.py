@@ -23,8 +23,12 @@ import yaml
 
 SEED_KEY = "seed"
 DEFAULT_METRIC = "best.val/iou"
-# Not an ablation factor: the sweep selector itself (`sweep=<name>` on the command line).
-NON_FACTOR_KEYS = ("sweep",)
+# Not ablation factors: the overrides that conf/train.yaml keeps out of a point's dir name
+# (hydra.job.config.override_dirname.exclude_keys; a test keeps the two lists in step): the
+# sweep selector, logger, launcher, resume switch... A sweep re-run with another logger is
+# still one sweep.
+NON_FACTOR_KEYS = ("sweep", "launcher", "hydra.sweep.dir", "data.dataroot", "logger", "logger.mode",
+                   "trainer.enable_progress_bar", "hydra.launcher.partition", "resume_finished")
 
 # Paper numbers, nuScenes val, vehicle IoU % (REFERENCE.md: Table 1, Table 2, supplementary PETR).
 PAPER_IOU: dict[tuple[str, str], float] = {
