@@ -1,12 +1,12 @@
 # @package _global_
 # CPU twin of Table 2 (left) + PETR on SimScenes with the CPU demo model.
-#   python src/train.py -m sweep=input_embeddings_cpu             # 10 points, about 100 min on 2 cores
+#   python src/train.py -m sweep=input_embeddings_cpu             # 10 points, measured 1 h 53 min on 2 cores
 #   python src/report.py multirun/input_embeddings_cpu
 sweep_name: input_embeddings_cpu
 # Each point trains the CPU demo as `python src/train.py` does (full val and test splits) but for
 # 2,500 steps instead of 3,000, so that 10 points fit in about 2 hours; max_minutes is only a
 # safety cap (120 min / points) for a slow machine: a capped point shows in the report's steps.
-# (11 min capped the first `rays` point at step 2,343 on a busy day: 2,500 steps took 9.5-11 min.)
+# (Points took 10.5-12 min on a busy day; a cap of 11 stopped both `rays` points near step 2,345.)
 max_minutes: 12
 trainer:
   max_steps: 2500

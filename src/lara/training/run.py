@@ -12,6 +12,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import time
 import traceback
 from pathlib import Path
@@ -124,6 +125,25 @@ def check_checkpoint(path) -> Path:
 # ----------------------------------------------------------------------------- training
 
 
+def set_aside_old_checkpoints(output_dir: Path, cfg: DictConfig) -> None:
+    """A sweep point run again from scratch moves its old checkpoints/ to checkpoints.previous/.
+
+    Left in place, the old files would sit beside the new ones (Lightning names the new
+    last.ckpt `last-v1.ckpt`, and the old best keeps its name), so `eval.py ckpt_path=.../last.ckpt`
+    would read the old run. One previous generation is kept; resuming (`ckpt_path=`) moves nothing.
+    """
+    old = output_dir / "checkpoints"
+    if cfg.ckpt_path or not old.is_dir() or not any(old.iterdir()):
+        return
+    if os.environ.get("LOCAL_RANK", "0") != "0":  # DDP ranks > 0 start after rank 0 has done it
+        return
+    aside = output_dir / "checkpoints.previous"
+    if aside.exists():
+        shutil.rmtree(aside)
+    old.rename(aside)
+    log.warning("moved the checkpoints of this point's previous run to %s", aside)
+
+
 def train(cfg: DictConfig) -> dict:
     output_dir, choices, overrides, multirun = hydra_context()
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -162,6 +182,7 @@ def train(cfg: DictConfig) -> dict:
         "output_dir": str(output_dir.resolve()),
     }
     write_json(metrics_path, record)
+    set_aside_old_checkpoints(output_dir, cfg)
     start = time.time()
     try:
         record.update(_fit(cfg, output_dir, choices, record))
