@@ -125,6 +125,11 @@ class Summary:
     missing: list[Run]
     num_runs: int
 
+    @property
+    def key_label(self) -> str:
+        """The swept keys as a table header or axis label ("setting" when nothing varies)."""
+        return " / ".join(self.keys) or "setting"
+
 
 def parse_overrides(overrides: list[str]) -> dict[str, str]:
     """["latents.N=64", "+x=1"] -> {"latents.N": "64", "x": "1"} (Hydra's +/++ prefixes dropped)."""
@@ -259,7 +264,7 @@ def _pm(values: list[float]) -> str:
 
 def to_markdown(summary: Summary) -> str:
     """The paper-style table: ours (mean ± std over seeds) beside the paper's nuScenes number."""
-    head = " / ".join(summary.keys) if summary.keys else "setting"
+    head = summary.key_label
     lines = [
         f"## {summary.name}",
         "",
@@ -315,7 +320,7 @@ def to_mermaid(summary: Summary) -> str:
         "```mermaid",
         "xychart-beta",
         f'    title "{summary.name}: {series}"',
-        f'    x-axis "{" / ".join(summary.keys) or "setting"}" [{labels}]',
+        f'    x-axis "{summary.key_label}" [{labels}]',
         f'    y-axis "{summary.metric} (%)" 0 --> {10 * math.ceil(top / 10 + 0.25):.0f}',
         f"    {'line' if numeric else 'bar'} [{ours}]",
     ]
@@ -326,7 +331,7 @@ def to_mermaid(summary: Summary) -> str:
 
 def step_matched_markdown(summary: Summary, step: int, values: dict[tuple, list[float]]) -> str:
     """The table of `curves.step_matched`: best IoU up to a step that every run reached."""
-    head = " / ".join(summary.keys) if summary.keys else "setting"
+    head = summary.key_label
     lines = [
         f"### Step for step: best `{summary.metric.split('.', 1)[1]}` up to step {step:,}",
         "",
@@ -402,7 +407,7 @@ def plot(summary: Summary, path: str | Path) -> Path:
             ax.bar([i + shift for i, _ in paper], [p for _, p in paper], width, color="0.7",
                    label="paper (nuScenes)")
         ax.set_xticks(range(len(labels)), labels, rotation=20, ha="right")
-        ax.set_xlabel(" / ".join(summary.keys) or "setting")
+        ax.set_xlabel(summary.key_label)
     ax.set_ylabel(f"{summary.metric} (%)")
     ax.set_title(summary.name)
     ax.grid(alpha=0.3)
