@@ -3,6 +3,7 @@
     OMP_NUM_THREADS=1 python benchmarks/bench_model.py                 # everything, one thread
     python benchmarks/bench_model.py --threads 2 --skip-paper-step     # the CPU demo on 2 threads
     python benchmarks/bench_model.py --skip-paper-step decoder.query_dim=128   # any override
+    python benchmarks/bench_model.py --threads 2 --skip-paper-step --compile   # torch.compile
 
 Configs measured, composed from conf/ exactly as training composes them (so they never drift):
 - paper: `experiment=paper_setting2_vis0` (EfficientNet-B4, N = M = 256, L = 4, 200 x 200 grid,
@@ -79,18 +80,24 @@ def report_parameters(name: str, model: LaRa) -> None:
     )
 
 
-def report_step(name: str, model: LaRa, image_size, batch: int, repeats: int) -> None:
+def report_step(name: str, model: LaRa, image_size, batch: int, repeats: int, compile: bool = False) -> None:
     images, intrinsics, cam_to_ego = random_batch(batch, image_size)
     target = (torch.rand(batch, 1, *model.grid.shape) > 0.9).float()
     optimiser = torch.optim.AdamW(model.parameters(), lr=1e-4)
     model.train()
+    forward = torch.compile(model) if compile else model
 
     def step():
-        loss = F.binary_cross_entropy_with_logits(model(images, intrinsics, cam_to_ego), target)
+        loss = F.binary_cross_entropy_with_logits(forward(images, intrinsics, cam_to_ego), target)
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
         optimiser.step()
 
+    if compile:
+        # The first call compiles forward and backward: report it apart from the steady step time.
+        start = time.perf_counter()
+        step()
+        print(f"[{name}] torch.compile: first step (compiling) {time.perf_counter() - start:.1f} s")
     total = timed(step, repeats)
     flat = images.flatten(0, 1)
     encoder = timed(lambda: model.encoder(flat).sum().backward(), repeats)
@@ -110,6 +117,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5, help="timed CPU-config steps (after one warm-up)")
     parser.add_argument("--skip-paper-step", action="store_true", help="only count the paper config's parameters")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--compile", action="store_true", help="time the train step under torch.compile")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides applied to both configs, e.g. latents.N=64")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -120,7 +128,7 @@ def main() -> None:
     report_parameters("paper", paper)
     model, size = build("cpu-default", args.overrides)
     report_parameters("cpu-default", model)
-    report_step("cpu-default", model, size, batch=4, repeats=args.repeats)
+    report_step("cpu-default", model, size, batch=4, repeats=args.repeats, compile=args.compile)
     if not args.skip_paper_step:
         report_step("paper", paper, paper_size, batch=1, repeats=1)
 

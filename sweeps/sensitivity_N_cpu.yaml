@@ -1,16 +1,17 @@
 # @package _global_
 # CPU twin of Fig. 3 on SimScenes: sensitivity to the number of latents N around the CPU demo model
 # (default N = 128).
-#   python src/train.py -m sweep=sensitivity_N_cpu             # 6 points, about 60 min on 2 cores
+#   python src/train.py -m sweep=sensitivity_N_cpu             # 6 points, about 80 min on 2 cores
 #   python src/report.py multirun/sensitivity_N_cpu
 sweep_name: sensitivity_N_cpu
 # Each point trains the CPU demo as `python src/train.py` does (full val and test splits) but for
 # 2,500 steps instead of 3,000, as input_embeddings_cpu does: its N = 128 points are the same
 # config as that sweep's `rays` points. Three values of N (a quarter, one and two times the
-# default) keep the sweep to about an hour; a grid on the command line replaces this one:
+# default) keep the sweep under 1.5 hours; a grid on the command line replaces this one:
 #   python src/train.py -m sweep=sensitivity_N_cpu latents.N=16,32,64,128,256
 # max_minutes is only a safety cap for a slow machine: a capped point shows in the report's steps.
-max_minutes: 13
+# N = 256 steps take about 0.35 s here (N = 128: 0.27 s), so 2,500 of them need about 15 min.
+max_minutes: 17
 trainer:
   max_steps: 2500
 
