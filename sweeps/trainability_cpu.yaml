@@ -2,7 +2,7 @@
 # The trainability options of the CPU demo (README, "Trainability options"): the paper's recipe,
 # each option alone, azimuth bias + latent init std, and all three (the CPU default), 2 seeds, a
 # fixed number of steps per point so the learning curves compare step for step.
-#   python src/train.py -m sweep=trainability_cpu        # 12 points, about 60 min on 2 cores
+#   python src/train.py -m sweep=trainability_cpu        # 12 points, about 70 min on 2 cores
 #   python src/report.py multirun/trainability_cpu
 sweep_name: trainability_cpu
 run_test: false
