@@ -135,7 +135,7 @@ def set_aside_old_checkpoints(output_dir: Path, cfg: DictConfig) -> None:
     old = output_dir / "checkpoints"
     if cfg.ckpt_path or not old.is_dir() or not any(old.iterdir()):
         return
-    if os.environ.get("LOCAL_RANK", "0") != "0":  # DDP ranks > 0 start after rank 0 has done it
+    if rank_zero_only.rank != 0:  # as write_json: only global rank 0 touches the run dir
         return
     aside = output_dir / "checkpoints.previous"
     if aside.exists():
