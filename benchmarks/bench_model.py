@@ -4,6 +4,7 @@
     python benchmarks/bench_model.py --threads 2 --skip-paper-step     # the CPU demo on 2 threads
     python benchmarks/bench_model.py --skip-paper-step decoder.query_dim=128   # any override
     python benchmarks/bench_model.py --threads 2 --skip-paper-step --compile   # torch.compile
+    python benchmarks/bench_model.py --threads 2 --skip-paper-step --unfused   # the for-loop AdamW
 
 Configs measured, composed from conf/ exactly as training composes them (so they never drift):
 - paper: `experiment=paper_setting2_vis0` (EfficientNet-B4, N = M = 256, L = 4, 200 x 200 grid,
@@ -28,6 +29,7 @@ from hydra import compose, initialize_config_dir
 from lara.geometry import BevGrid, camera_rotation, rigid_transform
 from lara.model.lara import LaRa
 from lara.training.build import build_model
+from lara.training.module import make_adamw
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 YAWS = (55.0, 0.0, -55.0, 110.0, 180.0, -110.0)  # the nuScenes camera order
@@ -80,10 +82,13 @@ def report_parameters(name: str, model: LaRa) -> None:
     )
 
 
-def report_step(name: str, model: LaRa, image_size, batch: int, repeats: int, compile: bool = False) -> None:
+def report_step(
+    name: str, model: LaRa, image_size, batch: int, repeats: int, compile: bool = False, fused: bool | None = None
+) -> None:
     images, intrinsics, cam_to_ego = random_batch(batch, image_size)
     target = (torch.rand(batch, 1, *model.grid.shape) > 0.9).float()
-    optimiser = torch.optim.AdamW(model.parameters(), lr=1e-4)
+    optimiser = make_adamw(model.parameters(), lr=1e-4, weight_decay=1e-5, fused=fused)  # as training does
+    print(f"[{name}] optimiser: AdamW, fused={optimiser.defaults['fused']}")
     model.train()
     forward = torch.compile(model) if compile else model
 
@@ -118,6 +123,7 @@ def main() -> None:
     parser.add_argument("--skip-paper-step", action="store_true", help="only count the paper config's parameters")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--compile", action="store_true", help="time the train step under torch.compile")
+    parser.add_argument("--unfused", action="store_true", help="AdamW without fused=True (training fuses it)")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides applied to both configs, e.g. latents.N=64")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -128,9 +134,10 @@ def main() -> None:
     report_parameters("paper", paper)
     model, size = build("cpu-default", args.overrides)
     report_parameters("cpu-default", model)
-    report_step("cpu-default", model, size, batch=4, repeats=args.repeats, compile=args.compile)
+    fused = False if args.unfused else None
+    report_step("cpu-default", model, size, batch=4, repeats=args.repeats, compile=args.compile, fused=fused)
     if not args.skip_paper_step:
-        report_step("paper", paper, paper_size, batch=1, repeats=1)
+        report_step("paper", paper, paper_size, batch=1, repeats=1, fused=fused)
 
 
 if __name__ == "__main__":

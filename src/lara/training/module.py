@@ -16,6 +16,18 @@ class NonFiniteLossError(FloatingPointError):
     pass
 
 
+def make_adamw(parameters, lr: float, weight_decay: float, fused: bool | None = None) -> torch.optim.AdamW:
+    """AdamW, fused when every parameter is a CPU or CUDA float tensor (fused=None: decide).
+
+    The fused update is one kernel over all parameters instead of a loop of small ops, the same
+    maths; measured with benchmarks/bench_model.py (--optimiser) on the 2-core CPU, see README.
+    """
+    params = list(parameters)
+    if fused is None:
+        fused = all(p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in params)
+    return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, fused=bool(fused))
+
+
 class BevSegmentationModule(L.LightningModule):
     """Trains a BEV segmentation model (LaRa) with BCE-with-logits.
 
@@ -119,7 +131,8 @@ class BevSegmentationModule(L.LightningModule):
     # ------------------------------------------------------------------ optimiser
 
     def configure_optimizers(self):
-        opt = torch.optim.AdamW(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
+        # Lightning calls this after moving the module to its device, so `fused` sees the real one.
+        opt = make_adamw(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
 
         total = max(1, int(self.trainer.estimated_stepping_batches)) if self.scheduler_name == "cosine" else 1
 
