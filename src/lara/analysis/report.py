@@ -74,6 +74,15 @@ class Run:
         return self.metrics.get("error")
 
 
+def setting_label(setting: tuple[tuple[str, str], ...]) -> str:
+    """(("input_emb", "rays"),) -> "rays"; several keys -> "k1=v1, k2=v2"."""
+    if not setting:
+        return "all runs"
+    if len(setting) == 1:
+        return setting[0][1]
+    return ", ".join(f"{k}={v}" for k, v in setting)
+
+
 @dataclass
 class Row:
     """One sweep point averaged over seeds; values in percent."""
@@ -95,11 +104,7 @@ class Row:
 
     @property
     def label(self) -> str:
-        if not self.setting:
-            return "all runs"
-        if len(self.setting) == 1:
-            return self.setting[0][1]
-        return ", ".join(f"{k}={v}" for k, v in self.setting)
+        return setting_label(self.setting)
 
     @property
     def n_ok(self) -> int:
@@ -182,7 +187,7 @@ def metric_value(metrics: dict, metric: str) -> float | None:
     return None if value is None else float(value)
 
 
-def _is_number(text: str) -> bool:
+def is_number(text: str) -> bool:
     try:
         float(text)
     except ValueError:
@@ -190,11 +195,11 @@ def _is_number(text: str) -> bool:
     return True
 
 
-def _sort_key(setting: tuple[tuple[str, str], ...]):
+def setting_sort_key(setting: tuple[tuple[str, str], ...]):
     # Numbers ascending; named choices in the paper's table order, then alphabetically.
     key = []
     for k, v in setting:
-        if _is_number(v):
+        if is_number(v):
             key.append((0, float(v), ""))
         else:
             paper_order = [val for (pk, val) in PAPER_IOU if pk == k]
@@ -219,7 +224,7 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
         setting = tuple((k, run.overrides.get(k, "")) for k in keys)
         groups.setdefault(setting, []).append(run)
     rows = []
-    for setting in sorted(groups, key=_sort_key):
+    for setting in sorted(groups, key=setting_sort_key):
         members = groups[setting]
         ok = [r for r in members if r.status == "ok"]
         values, extra = [], []
@@ -255,7 +260,7 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
     )
 
 
-def _pm(values: list[float]) -> str:
+def format_pm(values: list[float]) -> str:
     if not values:
         return "—"
     mean = statistics.fmean(values)
@@ -276,7 +281,7 @@ def to_markdown(summary: Summary) -> str:
     for row in summary.rows:
         paper = f"{row.paper:.1f}" if row.paper is not None else "—"
         lines.append(
-            f"| {row.label} | {_pm(row.values)} | {_pm(row.secondary)} | {row.n_ok} | {row.steps_label} | {row.n_failed} "
+            f"| {row.label} | {format_pm(row.values)} | {format_pm(row.secondary)} | {row.n_ok} | {row.steps_label} | {row.n_failed} "
             f"| {row.n_missing} | {paper} |"
         )
     notes = [PAPER_FINDINGS[k] for k in summary.keys if k in PAPER_FINDINGS]
@@ -343,7 +348,7 @@ def step_matched_markdown(summary: Summary, step: int, values: dict[tuple, list[
     ]
     for row in summary.rows:
         ours = [100.0 * v for v in values.get(row.setting, [])]
-        lines.append(f"| {row.label} | {_pm(ours)} | {len(ours)} |")
+        lines.append(f"| {row.label} | {format_pm(ours)} | {len(ours)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -373,7 +378,7 @@ def _fmt(x: float) -> str:
 
 def is_numeric(summary: Summary) -> bool:
     """A single swept key with numeric values (N, M, L): plot a curve, not bars."""
-    return len(summary.keys) == 1 and all(_is_number(r.setting[0][1]) for r in summary.rows)
+    return len(summary.keys) == 1 and all(is_number(r.setting[0][1]) for r in summary.rows)
 
 
 def plot(summary: Summary, path: str | Path) -> Path:

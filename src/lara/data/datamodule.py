@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import lightning as L
 from torch.utils.data import DataLoader, Dataset
 
 from lara.data.batch import NUSCENES_CAMERAS, check_tasks
 from lara.geometry import BevGrid
+
+# The splits each Trainer call reads (keys are lightning's TrainerFn / setup stage values).
+STAGE_SPLITS = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}
+ALL_SPLITS = ("train", "val", "test")
 
 
 class BevDataModule(L.LightningDataModule):
@@ -44,6 +50,8 @@ class BevDataModule(L.LightningDataModule):
         self.num_workers = int(num_workers)
         self.pin_memory = bool(pin_memory)
         self.datasets: dict[str, Dataset] = {}
+        # Optional Dataset -> Dataset applied to every split as it is made (eval.py's rig changes).
+        self.wrap_dataset: Callable[[Dataset], Dataset] | None = None
 
     @property
     def num_cameras(self) -> int:
@@ -54,12 +62,19 @@ class BevDataModule(L.LightningDataModule):
 
     def dataset(self, split: str) -> Dataset:
         if split not in self.datasets:
-            self.datasets[split] = self.make_dataset(split)
+            ds = self.make_dataset(split)
+            self.datasets[split] = ds if self.wrap_dataset is None else self.wrap_dataset(ds)
         return self.datasets[split]
 
+    def splits_in_use(self) -> tuple[str, ...]:
+        """The splits the attached Trainer's running call reads (fit: train + val, test: test);
+        all of them without a Trainer. prepare_data() renders only these, so evaluating on a new
+        rig does not render a training split it never reads."""
+        fn = None if self.trainer is None else self.trainer.state.fn
+        return STAGE_SPLITS.get(getattr(fn, "value", fn), ALL_SPLITS)
+
     def setup(self, stage: str | None = None) -> None:
-        splits = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), None: ("train", "val")}
-        for split in splits.get(stage, ()):
+        for split in STAGE_SPLITS.get(stage, ("train", "val") if stage is None else ()):
             self.dataset(split)
 
     def _loader(self, split: str, shuffle: bool, batch_size: int) -> DataLoader:

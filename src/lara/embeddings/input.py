@@ -22,6 +22,10 @@ from torch import nn
 from lara.geometry import camera_origins, ray_directions
 
 
+class CameraCountError(ValueError):
+    """An embedding tied to the rig's camera count was given another number of cameras."""
+
+
 def check_geometry(intrinsics: torch.Tensor, cam_to_ego: torch.Tensor) -> None:
     if intrinsics.ndim != 4 or intrinsics.shape[-2:] != (3, 3):
         raise ValueError(f"intrinsics must be [B, C, 3, 3], got {list(intrinsics.shape)}")
@@ -91,7 +95,7 @@ class CameraIndexEmbedding(nn.Module):
         check_geometry(intrinsics, cam_to_ego)
         b, c = intrinsics.shape[:2]
         if c != self.num_cameras:
-            raise ValueError(
+            raise CameraCountError(
                 f"cam_idx embedding: intrinsics (and images) have {c} cameras but the embedding was "
                 f"built for num_cameras={self.num_cameras}"
             )

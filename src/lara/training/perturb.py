@@ -9,6 +9,20 @@ from torch.utils.data import Dataset
 from lara.geometry import rotation_x, rotation_y, rotation_z
 
 
+def kept_camera_indices(cameras, drop=(), noise_deg: float = 0.0) -> list[int]:
+    """Indices of the cameras left after dropping `drop`; checks both arguments."""
+    cameras = tuple(cameras)
+    unknown = [c for c in drop if c not in cameras]
+    if unknown:
+        raise ValueError(f"eval.drop_cameras: unknown camera(s) {unknown}; the rig has {list(cameras)}")
+    keep = [i for i, c in enumerate(cameras) if c not in set(drop)]
+    if not keep:
+        raise ValueError("eval.drop_cameras would drop every camera")
+    if noise_deg < 0:
+        raise ValueError(f"eval.extrinsic_noise_deg must be >= 0, got {noise_deg}")
+    return keep
+
+
 class PerturbedRig(Dataset):
     """Wraps a contract dataset: removes `drop` cameras and rotates each remaining camera's
     cam_to_ego by a random yaw / pitch / roll of std `noise_deg` (fixed per sample and seed).
@@ -19,14 +33,7 @@ class PerturbedRig(Dataset):
 
     def __init__(self, dataset, cameras, drop=(), noise_deg: float = 0.0, seed: int = 0):
         cameras = tuple(cameras)
-        unknown = [c for c in drop if c not in cameras]
-        if unknown:
-            raise ValueError(f"eval.drop_cameras: unknown camera(s) {unknown}; the rig has {list(cameras)}")
-        self.keep = [i for i, c in enumerate(cameras) if c not in set(drop)]
-        if not self.keep:
-            raise ValueError("eval.drop_cameras would drop every camera")
-        if noise_deg < 0:
-            raise ValueError(f"eval.extrinsic_noise_deg must be >= 0, got {noise_deg}")
+        self.keep = kept_camera_indices(cameras, drop, noise_deg)
         self.cameras = tuple(cameras[i] for i in self.keep)
         self.dataset, self.noise_deg, self.seed = dataset, float(noise_deg), int(seed)
 

@@ -10,9 +10,9 @@ from lara.data.simscenes.rig import rig_specs
 class SimScenesDataModule(BevDataModule):
     """Train / val / test SimScenes splits of fixed sizes.
 
-    With a `cache_dir`, `prepare_data()` renders every split once (in parallel, progress bar)
-    and `setup()` reads them into memory; later epochs and runs reuse the cache. Without one,
-    samples are rendered on the fly in the DataLoader workers.
+    With a `cache_dir`, `prepare_data()` renders the splits the Trainer call reads, once (in
+    parallel, progress bar), and `setup()` reads them into memory; later epochs and runs reuse the
+    cache. Without one, samples are rendered on the fly in the DataLoader workers.
     `cameras=None` takes every camera of the rig (nuScenes order for the default rig).
     """
 
@@ -60,8 +60,8 @@ class SimScenesDataModule(BevDataModule):
     def prepare_data(self) -> None:
         if self.options["cache_dir"] is None:
             return
-        for split, n in self.sizes.items():
-            if n > 0:
+        for split in self.splits_in_use():
+            if self.sizes[split] > 0:
                 self._make(split).prepare()
 
     def make_dataset(self, split: str) -> SimScenes:

@@ -1,0 +1,32 @@
+"""Rig transfer: `python src/rig_transfer.py sweep_dir=multirun/<sweep>` evaluates every finished
+run of a sweep on changed camera rigs (conf/rig_transfer.yaml) and writes one table.
+
+Output: <sweep_dir>/rig_transfer/ (results.json, rig_transfer.md, .csv, .png); see
+lara.analysis.rig_transfer. Re-running resumes: finished evaluations are not repeated.
+"""
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+
+@hydra.main(config_path="../conf", config_name="rig_transfer", version_base="1.3")
+def main(cfg: DictConfig):
+    from lara.analysis.rig_transfer import parse_conditions, write_rig_transfer
+
+    conditions = parse_conditions(OmegaConf.to_container(cfg.conditions, resolve=True))
+    result = write_rig_transfer(
+        cfg.sweep_dir,
+        conditions,
+        trainer_cfg=cfg.trainer,
+        split=cfg.split,
+        checkpoint=cfg.checkpoint,
+        noise_seed=cfg.noise_seed,
+        progress=cfg.progress,
+    )
+    print(result["markdown"].read_text())
+    for kind in ("markdown", "csv", "plot"):
+        print(f"{kind}: {result[kind]}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,212 @@
+"""Rig changes at evaluation time: PerturbedRig, split-aware rendering, evaluate_checkpoint and
+the rig-transfer table over a (tiny) sweep."""
+
+from __future__ import annotations
+
+import json
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from lightning.pytorch.trainer.states import TrainerFn
+
+from conftest import compose
+from lara.analysis import rig_transfer
+from lara.analysis.rig_transfer import Condition, parse_conditions
+from lara.data.batch import NUSCENES_CAMERAS
+from lara.training.build import build_datamodule
+from lara.training.perturb import PerturbedRig, kept_camera_indices
+from test_training import run_cli
+
+
+class FakeDataset(torch.utils.data.Dataset):
+    def __init__(self, n=3):
+        self.n = n
+
+    def __len__(self):
+        return self.n
+
+    def __getitem__(self, i):
+        c2e = torch.eye(4).repeat(6, 1, 1)
+        c2e[:, :3, 3] = torch.arange(6.0)[:, None]  # camera c sits at (c, c, c)
+        return {
+            "images": torch.arange(6.0).view(6, 1, 1, 1).expand(6, 3, 2, 2).clone(),
+            "intrinsics": torch.eye(3).repeat(6, 1, 1),
+            "cam_to_ego": c2e,
+            "bev": torch.full((1, 4, 4), float(i)),
+        }
+
+
+def test_perturbed_rig_drops_cameras_and_keeps_labels():
+    ds = PerturbedRig(FakeDataset(), NUSCENES_CAMERAS, drop=["CAM_BACK"])
+    s = ds[1]
+    kept = [c for c in NUSCENES_CAMERAS if c != "CAM_BACK"]
+    assert ds.cameras == tuple(kept)
+    assert s["images"].shape[0] == 5 and s["intrinsics"].shape[0] == 5 and s["cam_to_ego"].shape[0] == 5
+    # the images of the kept cameras, in rig order (image c is filled with the value c)
+    assert s["images"][:, 0, 0, 0].tolist() == [float(NUSCENES_CAMERAS.index(c)) for c in kept]
+    assert torch.equal(s["bev"], FakeDataset()[1]["bev"])
+
+
+def test_perturbed_rig_noise_rotates_calibration_only():
+    clean = FakeDataset()[0]["cam_to_ego"]
+    a = PerturbedRig(FakeDataset(), NUSCENES_CAMERAS, noise_deg=2.0, seed=0)[0]["cam_to_ego"]
+    again = PerturbedRig(FakeDataset(), NUSCENES_CAMERAS, noise_deg=2.0, seed=0)[0]["cam_to_ego"]
+    other = PerturbedRig(FakeDataset(), NUSCENES_CAMERAS, noise_deg=2.0, seed=1)[0]["cam_to_ego"]
+    assert torch.equal(a, again) and not torch.equal(a, other)  # fixed per (seed, sample)
+    assert torch.equal(a[:, :3, 3], clean[:, :3, 3])  # positions unchanged
+    rot = a[:, :3, :3]
+    assert torch.allclose(rot @ rot.transpose(1, 2), torch.eye(3).expand(6, 3, 3), atol=1e-5)
+    angles = torch.rad2deg(torch.arccos(((rot.diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1)))
+    # three independent N(0, 2 deg) angles: the combined rotation is a few degrees, never zero
+    assert (angles > 0.05).all() and (angles < 20).all()
+    assert torch.equal(PerturbedRig(FakeDataset(), NUSCENES_CAMERAS)[0]["cam_to_ego"], clean)
+
+
+def test_rig_change_arguments_are_checked():
+    assert kept_camera_indices(NUSCENES_CAMERAS, ["CAM_FRONT"]) == [0, 2, 3, 4, 5]
+    with pytest.raises(ValueError, match="CAM_NOPE"):
+        kept_camera_indices(NUSCENES_CAMERAS, ["CAM_NOPE"])
+    with pytest.raises(ValueError, match="every camera"):
+        kept_camera_indices(NUSCENES_CAMERAS, list(NUSCENES_CAMERAS))
+    with pytest.raises(ValueError, match="extrinsic_noise_deg"):
+        kept_camera_indices(NUSCENES_CAMERAS, [], -1.0)
+
+
+def test_prepare_data_renders_only_the_splits_the_trainer_call_reads(tmp_path):
+    cfg = compose(["experiment=tiny", f"data.cache_dir={tmp_path}"])
+    dm = build_datamodule(cfg)
+    dm.trainer = SimpleNamespace(state=SimpleNamespace(fn=TrainerFn.TESTING))
+    dm.prepare_data()
+    assert sorted(p.name.split("-")[0] for p in tmp_path.glob("*.npz")) == ["test"]
+    dm.trainer.state.fn = TrainerFn.FITTING
+    dm.prepare_data()
+    assert sorted(p.name.split("-")[0] for p in tmp_path.glob("*.npz")) == ["test", "train", "val"]
+    dm.trainer = None  # a direct call renders every split
+    for p in tmp_path.glob("*.npz"):
+        p.unlink()
+    dm.prepare_data()
+    assert len(list(tmp_path.glob("*.npz"))) == 3
+
+
+def test_parse_conditions_names_bad_keys():
+    (c,) = parse_conditions({"up": {"data": {"rig": "raised"}, "about": "x"}})
+    assert c == Condition("up", "x", {"rig": "raised"}, (), 0.0)
+    with pytest.raises(ValueError, match="conditions.up: unknown key.*'rigg'"):
+        parse_conditions({"up": {"rigg": "raised"}})
+    with pytest.raises(ValueError, match="empty"):
+        parse_conditions({})
+    with pytest.raises(ValueError, match="extrinsic_noise_deg"):
+        parse_conditions({"n": {"extrinsic_noise_deg": -2}})
+
+
+def test_conditions_are_added_and_removed_from_the_command_line():
+    from omegaconf import OmegaConf
+
+    cfg = compose(["sweep_dir=x", "~conditions.raised", "+conditions.noise_5deg={extrinsic_noise_deg: 5.0}"],
+                  config_name="rig_transfer")
+    conditions = parse_conditions(OmegaConf.to_container(cfg.conditions, resolve=True))
+    assert [c.name for c in conditions] == ["nominal", "shifted", "calib_noise_2deg", "no_cam_back", "noise_5deg"]
+    assert conditions[-1].extrinsic_noise_deg == 5.0 and conditions[1].data == {"rig": "shifted"}
+
+
+@pytest.fixture(scope="module")
+def tiny_sweep(tmp_path_factory):
+    """Two finished tiny runs: rays (takes any camera count) and cam_idx (tied to 6 cameras)."""
+    root = tmp_path_factory.mktemp("rig")
+    run_cli(["-m", "experiment=tiny", "input_emb=rays,cam_idx", "hydra.sweep.dir=sw"], root)
+    return root
+
+
+def run_record(root, input_emb: str) -> dict:
+    for path in (root / "sw").glob("*/metrics.json"):
+        record = json.loads(path.read_text())
+        if f"input_emb={input_emb}" in record["overrides"]:
+            return record
+    raise AssertionError(f"no input_emb={input_emb} run under {root / 'sw'}")
+
+
+def test_rig_transfer_table_over_a_sweep(tiny_sweep):
+    root = tiny_sweep
+    run_cli(["sweep_dir=sw", "progress=false"], root, script="rig_transfer.py")
+    out = root / "sw" / "rig_transfer"
+    results = json.loads((out / "results.json").read_text())
+    assert len(results) == 2 * 5  # 2 runs x the 5 default conditions
+    by = {(e["overrides"]["input_emb"], e["condition"]["name"]): e for e in results.values()}
+    for emb in ("rays", "cam_idx"):
+        # the nominal evaluation repeats the run's own test of its best checkpoint
+        run = run_record(root, emb)
+        assert by[(emb, "nominal")]["status"] == "ok"
+        assert math.isclose(by[(emb, "nominal")]["iou"], run["test"]["test/iou"], abs_tol=1e-6)
+        for cond in ("shifted", "raised", "calib_noise_2deg"):
+            assert by[(emb, cond)]["status"] == "ok", by[(emb, cond)].get("reason")
+    assert by[("rays", "no_cam_back")]["status"] == "ok"
+    assert by[("cam_idx", "no_cam_back")]["status"] == "n/a"
+    assert "built for num_cameras=6" in by[("cam_idx", "no_cam_back")]["reason"]
+
+    md = (out / "rig_transfer.md").read_text()
+    table = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+             for line in md.splitlines() if line.startswith("| rays |") or line.startswith("| cam_idx |")}
+    assert table["cam_idx"][-1] == "n/a" and table["rays"][-1] != "n/a"
+    assert "Change from `nominal`" in md and "### Not evaluated" in md
+    assert (out / "rig_transfer.csv").read_text().count("\n") == 1 + 2 * 5
+    assert (out / "rig_transfer.png").stat().st_size > 0
+    assert not (out / ".hydra").exists()  # src/report.py must not see a sweep point here
+
+
+def test_rig_transfer_resumes_and_re_evaluates_a_changed_condition(tiny_sweep, tmp_path, monkeypatch):
+    from lara.training import run as run_module
+
+    calls = []
+
+    def fake_evaluate(ckpt, **kwargs):
+        calls.append(kwargs["extrinsic_noise_deg"])
+        if kwargs["extrinsic_noise_deg"] == 9.0:
+            raise RuntimeError("boom")
+        return {"test/iou": 0.5}
+
+    monkeypatch.setattr(run_module, "evaluate_checkpoint", fake_evaluate)
+    trainer_cfg = compose(["experiment=tiny"]).trainer
+
+    def evaluate(noise):
+        conditions = parse_conditions({"nominal": {}, "noisy": {"extrinsic_noise_deg": noise}})
+        return rig_transfer.evaluate_all(tiny_sweep / "sw", conditions, trainer_cfg=trainer_cfg, out_dir=tmp_path,
+                                         progress=False)
+
+    evaluate(2.0)
+    assert sorted(calls) == [0.0, 0.0, 2.0, 2.0]  # 2 runs x 2 conditions
+    calls.clear()
+    evaluate(2.0)
+    assert calls == []  # finished, same checkpoint and condition: not evaluated again
+    results = evaluate(3.0)
+    assert calls == [3.0, 3.0]  # only the changed condition, once per run
+    assert sum(e["condition"]["extrinsic_noise_deg"] == 3.0 for e in results.values()) == 2
+    calls.clear()
+    results = evaluate(9.0)  # a failing evaluation is recorded and the others go on
+    failed = [e for e in results.values() if e["status"] == "failed"]
+    assert len(failed) == 2 and all("RuntimeError: boom" in e["reason"] for e in failed)
+    calls.clear()
+    evaluate(9.0)
+    assert calls == [9.0, 9.0]  # failed evaluations are retried
+
+
+def test_evaluate_checkpoint_changes_only_the_named_data_keys(tiny_sweep, monkeypatch):
+    from lara.training import run as run_module
+
+    ckpt = run_record(tiny_sweep, "rays")["checkpoint_best"]
+    seen = {}
+    real = run_module.build_datamodule
+
+    def spy(cfg):
+        seen.update(rig=cfg.data.rig, image_size=list(cfg.data.image_size))
+        return real(cfg)
+
+    monkeypatch.setattr(run_module, "build_datamodule", spy)
+    trainer_cfg = compose(["experiment=tiny"]).trainer
+    values = run_module.evaluate_checkpoint(ckpt, trainer_cfg=trainer_cfg, data_updates={"rig": "raised"}, quiet=True)
+    assert seen == {"rig": "raised", "image_size": [32, 64]}  # the run's own image size is kept
+    assert 0.0 <= values["test/iou"] <= 1.0 and np.isfinite(values["test/iou"])
+    with pytest.raises(ValueError, match="'rigg'.*not in the checkpoint's data config"):
+        run_module.evaluate_checkpoint(ckpt, trainer_cfg=trainer_cfg, data_updates={"rigg": "raised"}, quiet=True)
