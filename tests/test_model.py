@@ -242,6 +242,21 @@ def test_azimuth_bias_prefers_the_latents_home_direction_and_fades_out():
     assert (biased - off).abs().max() > 1e-4
 
 
+def test_a_faded_azimuth_bias_stays_faded_in_a_saved_model():
+    model = tiny_lara(azimuth_bias_kappa=4.0)
+    model.set_azimuth_bias_scale(0.0)
+    state = model.state_dict()
+    restored = tiny_lara(azimuth_bias_kappa=4.0)
+    restored.load_state_dict(state)
+    assert restored.azimuth_bias_scale.item() == 0.0  # evaluating the checkpoint keeps the bias off
+    # a checkpoint from before the scale was saved loads with the unfaded bias it was trained with
+    old = {k: v for k, v in state.items() if k != "azimuth_bias_scale"}
+    restored.load_state_dict(old)
+    assert restored.azimuth_bias_scale.item() == 1.0
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        model.set_azimuth_bias_scale(1.5)
+
+
 def test_learned_azimuth_kappa_gets_a_gradient():
     model = tiny_lara(azimuth_bias_kappa=1.0, azimuth_bias_learned=True)
     assert isinstance(model.azimuth_kappa, torch.nn.Parameter)

@@ -120,7 +120,9 @@ class LaRa(nn.Module):
             self.azimuth_kappa = nn.Parameter(kappa)
         else:
             self.register_buffer("azimuth_kappa", kappa)
-        self.azimuth_bias_scale = 1.0
+        # A buffer, so it is saved with the weights: a bias faded out during training
+        # (azimuth_bias.fade_steps) stays off when the checkpoint is evaluated.
+        self.register_buffer("azimuth_bias_scale", torch.ones(()))
         home = 2.0 * math.pi * torch.arange(num_latents) / num_latents
         self.register_buffer("latent_home", torch.stack([home.cos(), home.sin()], dim=-1), persistent=False)
         query_grid = BevGrid(grid.x_min, grid.x_max, grid.y_min, grid.y_max, grid.resolution * query_downsample)
@@ -139,15 +141,21 @@ class LaRa(nn.Module):
         """Multiply the azimuth bias by s (a callback fades it from 1 to 0)."""
         if not 0.0 <= s <= 1.0:
             raise ValueError(f"azimuth bias scale must be in [0, 1], got {s}")
-        self.azimuth_bias_scale = float(s)
+        self.azimuth_bias_scale.fill_(float(s))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # Checkpoints written before the scale was saved had an unfaded bias: scale 1.
+        state_dict.setdefault(prefix + "azimuth_bias_scale", torch.ones(()))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters() if p.requires_grad)
 
     def _azimuth_bias(self, directions: torch.Tensor) -> torch.Tensor | None:
         """kappa * s * cos(azimuth(direction) - home_j): directions [..., L, 2] -> [..., N, L]."""
-        if not self.azimuth_bias_on or self.azimuth_bias_scale == 0.0:
+        if not self.azimuth_bias_on:
             return None
+        # Once faded to 0 the bias is all zeros: the same attention as without it.
         return (self.azimuth_kappa * self.azimuth_bias_scale) * (self.latent_home @ directions.transpose(-1, -2))
 
     # ------------------------------------------------------------------ forward
