@@ -22,7 +22,9 @@ error is reported as failed, with its message, and the other evaluations go on.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import math
 import os
 import statistics
@@ -106,8 +108,6 @@ def evaluate_all(
     """Evaluate every ok run of the sweep under every condition; returns {entry key: result}."""
     from tqdm import tqdm
 
-    from lara.training.run import evaluate_checkpoint
-
     sweep_dir = Path(sweep_dir)
     out = Path(out_dir) if out_dir is not None else sweep_dir / "rig_transfer"
     out.mkdir(parents=True, exist_ok=True)
@@ -118,34 +118,58 @@ def evaluate_all(
     results = json.loads(results_path.read_text()) if results_path.is_file() else {}
 
     todo = [(run, cond) for run in runs for cond in conditions]
-    for run, cond in tqdm(todo, desc="rig transfer", unit="eval", disable=not progress):
-        ckpt = run_checkpoint(run, checkpoint)
-        key = f"{run.path.relative_to(sweep_dir)}::{cond.name}"
-        entry = {"run": str(run.path), "overrides": run.overrides, "seed": (run.metrics.get("hparams") or {}).get("seed"),
-                 "condition": cond.spec(), "checkpoint": str(ckpt), "split": split, "noise_seed": noise_seed}
-        done = results.get(key)
-        if done and done["status"] in ("ok", "n/a") and all(done.get(k) == v for k, v in entry.items()):
-            continue  # finished with the same checkpoint and condition
-        try:
-            values = evaluate_checkpoint(
-                ckpt,
-                trainer_cfg=trainer_cfg,
-                split=split,
-                data_updates=cond.data,
-                drop_cameras=cond.drop_cameras,
-                extrinsic_noise_deg=cond.extrinsic_noise_deg,
-                noise_seed=noise_seed,
-                quiet=True,
-                output_dir=out,
-            )
-            entry.update(status="ok", iou=float(values[f"{split}/iou"]), values=values)
-        except CameraCountError as err:  # the model cannot take this rig by construction
-            entry.update(status="n/a", reason=str(err))
-        except Exception as err:  # recorded, and the other evaluations go on
-            entry.update(status="failed", reason=f"{type(err).__name__}: {err}", traceback=traceback.format_exc())
-        results[key] = entry
-        _write_json(results_path, results)
-    return {k: v for k, v in results.items() if k.split("::")[0] in {str(r.path.relative_to(sweep_dir)) for r in runs}}
+    with _lightning_info_hidden():
+        for run, cond in tqdm(todo, desc="rig transfer", unit="eval", disable=not progress):
+            _evaluate_one(run, cond, results, results_path, sweep_dir=sweep_dir, trainer_cfg=trainer_cfg, split=split,
+                          checkpoint=checkpoint, noise_seed=noise_seed, out=out)
+    current = {str(r.path.relative_to(sweep_dir)) for r in runs}
+    return {k: v for k, v in results.items() if k.split("::")[0] in current}
+
+
+@contextlib.contextmanager
+def _lightning_info_hidden():
+    """Lightning logs its device and tips banner (INFO) for every Trainer: 5 lines per evaluation."""
+    import lightning.pytorch  # noqa: F401  (sets its logger's level when first imported)
+
+    logger = logging.getLogger("lightning.pytorch")
+    level = logger.level
+    logger.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+def _evaluate_one(run, cond, results, results_path, *, sweep_dir, trainer_cfg, split, checkpoint, noise_seed, out):
+    """Evaluate one run under one condition into `results` (skipped when already done)."""
+    from lara.training.run import evaluate_checkpoint
+
+    ckpt = run_checkpoint(run, checkpoint)
+    key = f"{run.path.relative_to(sweep_dir)}::{cond.name}"
+    entry = {"run": str(run.path), "overrides": run.overrides, "seed": (run.metrics.get("hparams") or {}).get("seed"),
+             "condition": cond.spec(), "checkpoint": str(ckpt), "split": split, "noise_seed": noise_seed}
+    done = results.get(key)
+    if done and done["status"] in ("ok", "n/a") and all(done.get(k) == v for k, v in entry.items()):
+        return  # finished with the same checkpoint and condition
+    try:
+        values = evaluate_checkpoint(
+            ckpt,
+            trainer_cfg=trainer_cfg,
+            split=split,
+            data_updates=cond.data,
+            drop_cameras=cond.drop_cameras,
+            extrinsic_noise_deg=cond.extrinsic_noise_deg,
+            noise_seed=noise_seed,
+            quiet=True,
+            output_dir=out,
+        )
+        entry.update(status="ok", iou=float(values[f"{split}/iou"]), values=values)
+    except CameraCountError as err:  # the model cannot take this rig by construction
+        entry.update(status="n/a", reason=str(err))
+    except Exception as err:  # recorded, and the other evaluations go on
+        entry.update(status="failed", reason=f"{type(err).__name__}: {err}", traceback=traceback.format_exc())
+    results[key] = entry
+    _write_json(results_path, results)
 
 
 # ----------------------------------------------------------------------------- table
