@@ -10,7 +10,7 @@ defaults:
   - logger: wandb
   - launcher: basic
   - _self_
-  - trainability: null     # paper | init_std | residual | azimuth | azimuth_std | all (README)
+  - trainability: null     # paper | init_std | residual | azimuth | azimuth_std (= the default) | all (README)
   - experiment: null
   - sweep: null
 
@@ -35,7 +35,7 @@ latents:
   mlp_ratio: 1.0           # MLP hidden width / d_model (official code: 1)
 decoder:
   heads: 4                 # decoder cross-attention heads (paper: 16)
-  residual: true           # residual decoder cross-attention (paper: false)
+  residual: false          # residual decoder cross-attention (paper: false; README "Trainability options")
   query_dim: 64            # MLP_bev width = BEV feature channels (paper: 256)
   query_downsample: 2      # queries on a grid q times coarser, upsampled before the BEV CNN (paper: 1)
   bev_cnn_width: 16        # BEV CNN stem width (paper/LSS: 64)

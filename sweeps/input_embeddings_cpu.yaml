@@ -10,6 +10,10 @@ sweep_name: input_embeddings_cpu
 max_minutes: 12
 trainer:
   max_steps: 2500
+# The README's table of this sweep was measured with the CPU demo of the time, whose decoder was
+# residual (`decoder.residual: true`, now false by default): pinned so that this command
+# reproduces that table. Delete the line to sweep around the current default.
+decoder: {residual: true}
 
 hydra:
   sweep:

@@ -75,7 +75,8 @@ def test_swept_key_is_read_from_the_sweep_file():
     n = ablation_for("sensitivity_N_cpu")
     assert n.key == "config.latents.N" and n.numeric
     assert ablation_for("trainability_cpu").key == "choices.trainability"
-    assert len(known_sweeps()) == 13
+    assert ablation_for("azimuth_fade_cpu").key == "choices.input_emb"  # the seed comes first in its grid
+    assert len(known_sweeps()) == 14
 
 
 def test_unknown_sweep_is_refused_by_name():

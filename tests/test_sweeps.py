@@ -60,7 +60,7 @@ def test_paper_sweeps_use_the_paper_experiments(path):
 
 
 # Studies of the CPU recipe itself, with no paper-scale counterpart.
-CPU_ONLY_SWEEPS = {"trainability_cpu"}
+CPU_ONLY_SWEEPS = {"trainability_cpu", "azimuth_fade_cpu"}
 
 
 @pytest.mark.parametrize("path", CPU_SWEEPS, ids=lambda p: p.stem)

@@ -5,7 +5,7 @@ strategy: auto
 precision: null            # null: bf16-mixed on GPU, 32 on CPU
 sync_batchnorm: false
 max_epochs: 100
-max_steps: 3000           # the CPU demo: about 11 min on 2 cores (paper experiments set epochs)
+max_steps: 3000           # the CPU demo: 11-13 min on 2 cores (paper experiments set epochs)
 val_check_interval: null   # null: once per epoch
 check_val_every_n_epoch: 1
 limit_train_batches: null

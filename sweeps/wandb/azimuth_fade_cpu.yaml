@@ -1,0 +1,22 @@
+# W&B sweep equivalent of sweeps/azimuth_fade_cpu.yaml (same grid; tests keep the two in step).
+#   wandb sweep sweeps/wandb/azimuth_fade_cpu.yaml              # prints <entity>/<project>/<sweep id>
+#   wandb agent <entity>/<project>/<sweep id>   # run on as many machines as you like
+# Each agent run is a single `python src/train.py sweep=... key=value` run (no -m), logged online.
+program: src/train.py
+method: grid
+metric:
+  name: val/iou
+  goal: maximize
+parameters:
+  seed:
+    values: [0, 1]
+  input_emb:
+    values: [rays, fourier]
+command:
+  - ${env}
+  - python
+  - ${program}
+  - sweep=azimuth_fade_cpu
+  - logger=wandb
+  - logger.mode=online
+  - ${args_no_hyphens}
