@@ -88,7 +88,8 @@ def test_cli_train_writes_metrics_checkpoints_and_resumes(tmp_path):
     assert record["num_params"] > 0 and record["train_samples_per_s"] > 0
     assert (run_dir / ".hydra" / "config.yaml").is_file()
     last = run_dir / "checkpoints" / "last.ckpt"
-    assert last.is_file()
+    assert last.is_file() and record["checkpoint_last"] == str(last)
+    assert torch.load(last, weights_only=False)["global_step"] == 4
     # resume from last.ckpt for 2 more steps: global step continues from 4
     run_cli(["experiment=tiny", "logger=none", f"ckpt_path={last}", "trainer.max_steps=6", "trainer.max_epochs=3", "hydra.run.dir=resumed"], tmp_path)
     resumed = json.loads((tmp_path / "resumed" / "metrics.json").read_text())
@@ -165,3 +166,34 @@ def test_cli_fast_dev_run(tmp_path):
     run_cli(["experiment=tiny", "trainer.fast_dev_run=true", "hydra.run.dir=fdr"], tmp_path)
     record = json.loads((tmp_path / "fdr" / "metrics.json").read_text())
     assert record["status"] == "ok" and record["global_step"] == 1
+
+
+def test_last_checkpoint_follows_the_run_after_the_best_one(tmp_path):
+    """val/iou falls after the first epoch: best stays at epoch 0, last.ckpt must still move on."""
+    import lightning as L
+
+    from lara.training.run import checkpoint_callbacks
+
+    class Falling(L.LightningModule):
+        def __init__(self):
+            super().__init__()
+            self.w = torch.nn.Parameter(torch.zeros(1))
+
+        def training_step(self, batch, batch_idx):
+            return (self.w - batch[0]).pow(2).mean()
+
+        def validation_step(self, batch, batch_idx):
+            self.log("val/iou", 1.0 / (self.current_epoch + 1))
+
+        def configure_optimizers(self):
+            return torch.optim.SGD(self.parameters(), lr=0.1)
+
+    data = torch.utils.data.DataLoader(torch.utils.data.TensorDataset(torch.ones(4, 1)), batch_size=2)
+    best, latest = checkpoint_callbacks(tmp_path)
+    trainer = L.Trainer(max_epochs=3, callbacks=[best, latest], logger=False, enable_progress_bar=False,
+                        enable_model_summary=False, default_root_dir=str(tmp_path))
+    trainer.fit(Falling(), train_dataloaders=data, val_dataloaders=data)
+    assert torch.load(best.best_model_path, weights_only=False)["epoch"] == 0
+    last = torch.load(tmp_path / "last.ckpt", weights_only=False)
+    assert last["global_step"] == trainer.global_step == 6
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["best-epoch=0-step=2.ckpt", "last.ckpt"]

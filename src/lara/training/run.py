@@ -215,6 +215,18 @@ def _finish_wandb():
         pass
 
 
+def checkpoint_callbacks(ckpt_dir: Path) -> tuple[ModelCheckpoint, ModelCheckpoint]:
+    """best-{epoch}-{step}.ckpt (best val/iou) and last.ckpt (rewritten at every validation).
+
+    Lightning's save_last=True rewrites last.ckpt only when a new best is saved, so after the
+    best validation it would lag behind the run; a second callback without a monitor keeps it
+    current. _fit() also saves it once more when fit ends.
+    """
+    best = ModelCheckpoint(dirpath=str(ckpt_dir), filename="best-{epoch}-{step}", monitor="val/iou", mode="max")
+    latest = ModelCheckpoint(dirpath=str(ckpt_dir), filename="last", enable_version_counter=False)
+    return best, latest
+
+
 def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: dict) -> dict:
     L.seed_everything(int(cfg.seed), workers=True)
     torch.set_float32_matmul_precision(cfg.matmul_precision)
@@ -227,14 +239,9 @@ def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: dict) -> dict
     module.run_choices = choices
     record["num_params"] = sum(p.numel() for p in module.model.parameters())
 
-    checkpoint = ModelCheckpoint(
-        dirpath=str(output_dir / "checkpoints"),
-        filename="best-{epoch}-{step}",
-        monitor="val/iou",
-        mode="max",
-        save_last=True,
-    )
-    callbacks = [checkpoint, BevExampleImages(dm.cameras, cfg.callbacks.image_every_n_val)]
+    ckpt_dir = output_dir / "checkpoints"
+    checkpoint, latest = checkpoint_callbacks(ckpt_dir)
+    callbacks = [checkpoint, latest, BevExampleImages(dm.cameras, cfg.callbacks.image_every_n_val)]
     logger = build_logger(cfg, output_dir, choices)
     kwargs = trainer_kwargs(cfg)
     if cfg.max_minutes:
@@ -244,6 +251,9 @@ def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: dict) -> dict
     fit_start = time.time()
     trainer.fit(module, datamodule=dm, ckpt_path=str(ckpt_path) if ckpt_path else None, weights_only=False)
     fit_time = time.time() - fit_start
+    last_path = ckpt_dir / "last.ckpt"
+    if not trainer.fast_dev_run:
+        trainer.save_checkpoint(last_path)  # the end state, also when max_minutes stopped fit mid-epoch
     # A time budget can stop mid-epoch: validate the final weights so "final" is the end state.
     if not trainer.fast_dev_run and (not module.history or module.history[-1]["step"] != trainer.global_step):
         trainer.validate(module, datamodule=dm, verbose=False)
@@ -256,7 +266,7 @@ def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: dict) -> dict
         "final": _clean(module.history[-1]) if module.history else None,
         "best": _clean(module.best_val()),
         "checkpoint_best": checkpoint.best_model_path or None,
-        "checkpoint_last": checkpoint.last_model_path or None,
+        "checkpoint_last": str(last_path) if last_path.is_file() else None,
     }
     if cfg.run_test and not trainer.fast_dev_run:
         best = checkpoint.best_model_path or None
