@@ -110,6 +110,11 @@ def config_changes(recorded: dict, current: dict) -> list[str]:
 
 def check_checkpoint(path) -> Path:
     """A missing or unreadable checkpoint is named before any work starts."""
+    return load_checkpoint(path)[0]
+
+
+def load_checkpoint(path) -> tuple[Path, dict]:
+    """(path, loaded checkpoint), with check_checkpoint's errors."""
     p = Path(str(path)).expanduser()
     if not p.is_file():
         raise FileNotFoundError(f"ckpt_path: no checkpoint file at {p}")
@@ -119,7 +124,7 @@ def check_checkpoint(path) -> Path:
         raise ValueError(f"ckpt_path: {p} is not a readable checkpoint ({type(e).__name__}: {e})") from e
     if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
         raise ValueError(f"ckpt_path: {p} is not a Lightning checkpoint (no state_dict)")
-    return p
+    return p, ckpt
 
 
 # ----------------------------------------------------------------------------- training
@@ -310,8 +315,7 @@ def evaluate_checkpoint(
 
     if split not in ("val", "test"):
         raise ValueError(f"split must be val or test, got {split!r}")
-    ckpt_path = check_checkpoint(ckpt_path)
-    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+    ckpt_path, ckpt = load_checkpoint(ckpt_path)  # read once: checked and used
     train_cfg = ckpt.get("lara_config")
     if not train_cfg:
         raise ValueError(f"ckpt_path: {ckpt_path} has no lara_config (not written by src/train.py)")
