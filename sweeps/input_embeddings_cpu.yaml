@@ -2,6 +2,8 @@
 # CPU twin of Table 2 (left) + PETR on SimScenes with the CPU demo model.
 #   python src/train.py -m sweep=input_embeddings_cpu             # 10 points, measured 1 h 53 min on 2 cores
 #   python src/report.py multirun/input_embeddings_cpu
+defaults:
+  - override /experiment: cpu_demo_v1   # the CPU demo these tables were measured with
 sweep_name: input_embeddings_cpu
 # Each point trains the CPU demo as `python src/train.py` does (full val and test splits) but for
 # 2,500 steps instead of 3,000, so that 10 points fit in about 2 hours; max_minutes is only a
@@ -10,10 +12,6 @@ sweep_name: input_embeddings_cpu
 max_minutes: 12
 trainer:
   max_steps: 2500
-# The README's table of this sweep was measured with the CPU demo of the time, whose decoder was
-# residual (`decoder.residual: true`, now false by default): pinned so that this command
-# reproduces that table. Delete the line to sweep around the current default.
-decoder: {residual: true}
 
 hydra:
   sweep:

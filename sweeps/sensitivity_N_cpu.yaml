@@ -3,6 +3,8 @@
 # (default N = 128).
 #   python src/train.py -m sweep=sensitivity_N_cpu             # 6 points, about 80 min on 2 cores
 #   python src/report.py multirun/sensitivity_N_cpu
+defaults:
+  - override /experiment: cpu_demo_v1   # the CPU demo these tables were measured with
 sweep_name: sensitivity_N_cpu
 # Each point trains the CPU demo as `python src/train.py` does (full val and test splits) but for
 # 2,500 steps instead of 3,000, as input_embeddings_cpu does: its N = 128 points are the same
@@ -14,10 +16,6 @@ sweep_name: sensitivity_N_cpu
 max_minutes: 17
 trainer:
   max_steps: 2500
-# The README's table of this sweep was measured with the CPU demo of the time, whose decoder was
-# residual (`decoder.residual: true`, now false by default): pinned so that this command
-# reproduces that table. Delete the line to sweep around the current default.
-decoder: {residual: true}
 
 hydra:
   sweep:

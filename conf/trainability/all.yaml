@@ -1,5 +1,5 @@
 # @package _global_
-# Azimuth bias + std 1.0 + residual decoder (the CPU demo default until the 3,000-step runs of the README).
+# Azimuth bias + std 1.0 + residual decoder: the recipe of experiment=cpu_demo_v1.
 latents: {init_std: 1.0}
 decoder: {residual: true}
 azimuth_bias: {kappa: 16.0}

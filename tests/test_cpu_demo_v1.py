@@ -1,0 +1,157 @@
+"""experiment=cpu_demo_v1: the measured CPU sweeps still resolve to the config they were measured with.
+
+The literal below is the resolved config of the first point of `sweep=input_embeddings_cpu`
+(input_emb=rays, seed=0), captured before these sweeps used the bundle, when they pinned
+`decoder.residual: true` line by line. The other two sweeps differ from it only in the keys
+listed. `max_minutes` (a safety cap, result-neutral) and `data.cache_dir` (needs Hydra's
+runtime) are left out.
+"""
+
+from __future__ import annotations
+
+import pytest
+from omegaconf import OmegaConf
+
+from conftest import compose
+
+INPUT_EMBEDDINGS_CPU_FIRST_POINT = {
+    'azimuth_bias.fade_steps': 0,
+    'azimuth_bias.kappa': 16.0,
+    'azimuth_bias.learned': False,
+    'callbacks.image_every_n_val': 2,
+    'ckpt_path': None,
+    'data._target_': 'lara.data.simscenes.SimScenesDataModule',
+    'data.batch_size': 4,
+    'data.cache_dir': None,
+    'data.calibration_jitter': True,
+    'data.cameras': None,
+    'data.grid.resolution': 0.5,
+    'data.grid.x_max': 25.0,
+    'data.grid.x_min': -25.0,
+    'data.grid.y_max': 25.0,
+    'data.grid.y_min': -25.0,
+    'data.image_size': [56, 120],
+    'data.jitter_rotation_deg': 0.5,
+    'data.jitter_translation_cm': 2.0,
+    'data.min_visibility': 1,
+    'data.num_test': 200,
+    'data.num_train': 2000,
+    'data.num_val': 200,
+    'data.num_workers': 0,
+    'data.pin_memory': False,
+    'data.render_processes': None,
+    'data.rig': 'nuscenes',
+    'data.scene': None,
+    'data.seed': 0,
+    'data.tasks': ['vehicle'],
+    'data.val_batch_size': None,
+    'decoder.bev_cnn_width': 16,
+    'decoder.heads': 4,
+    'decoder.query_dim': 64,
+    'decoder.query_downsample': 2,
+    'decoder.residual': True,
+    'embed_dim': 128,
+    'encoder._target_': 'lara.model.image_encoder.ImageEncoder',
+    'encoder.checkpoint': None,
+    'encoder.name': 'mobilenetv3_small_100',
+    'encoder.out_channels': 128,
+    'encoder.pretrained': False,
+    'fail_for_test': False,
+    'grid.resolution': 0.5,
+    'grid.x_max': 25.0,
+    'grid.x_min': -25.0,
+    'grid.y_max': 25.0,
+    'grid.y_min': -25.0,
+    'input_emb._target_': 'lara.embeddings.input.RayEmbedding',
+    'latents.L': 2,
+    'latents.M': 128,
+    'latents.N': 128,
+    'latents.cross_heads': 4,
+    'latents.init_std': 1.0,
+    'latents.mlp_ratio': 1.0,
+    'latents.self_heads': 4,
+    'logger.entity': None,
+    'logger.kind': 'wandb',
+    'logger.log_model': False,
+    'logger.mode': 'offline',
+    'logger.project': 'lara-lab',
+    'logger.tags': [],
+    'matmul_precision': 'high',
+    'metrics.distance_bands': [[0, 10], [10, 20], [20, 36]],
+    'name': 'lara',
+    'optim.lr': 0.002,
+    'optim.pos_weight': 2.13,
+    'optim.weight_decay': 1e-05,
+    'query._target_': 'lara.embeddings.query.CoordsRadialQuery',
+    'resume_finished': True,
+    'run_test': True,
+    'scheduler.gamma': 0.1,
+    'scheduler.name': 'cosine',
+    'scheduler.step_size_epochs': 20,
+    'scheduler.warmup_steps': 100,
+    'seed': 0,
+    'sweep_name': 'input_embeddings_cpu',
+    'trainer.accelerator': 'auto',
+    'trainer.check_val_every_n_epoch': 1,
+    'trainer.deterministic': False,
+    'trainer.devices': 1,
+    'trainer.enable_progress_bar': True,
+    'trainer.fast_dev_run': False,
+    'trainer.gradient_clip_val': 1.0,
+    'trainer.limit_test_batches': None,
+    'trainer.limit_train_batches': None,
+    'trainer.limit_val_batches': None,
+    'trainer.log_every_n_steps': 20,
+    'trainer.max_epochs': 100,
+    'trainer.max_steps': 2500,
+    'trainer.num_sanity_val_steps': 0,
+    'trainer.precision': None,
+    'trainer.strategy': 'auto',
+    'trainer.sync_batchnorm': False,
+    'trainer.val_check_interval': None,
+}
+
+FIRST_POINTS = {
+    "input_embeddings_cpu": (["input_emb=rays", "seed=0"], {}),
+    "query_embeddings_cpu": (["query=coords_radial", "seed=0"],
+                             {"sweep_name": "query_embeddings_cpu", "trainer.max_steps": 3000}),
+    "sensitivity_N_cpu": (["latents.N=32", "seed=0"], {"sweep_name": "sensitivity_N_cpu", "latents.N": 32}),
+}
+
+
+def flat_config(overrides) -> dict:
+    cfg = compose(overrides)
+    cfg.data.cache_dir = None
+    flat = {}
+
+    def walk(prefix, value):
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else k, v)
+        else:
+            flat[prefix] = value
+
+    walk("", OmegaConf.to_container(cfg, resolve=True))
+    flat.pop("max_minutes")
+    return flat
+
+
+@pytest.mark.parametrize("sweep", sorted(FIRST_POINTS))
+def test_measured_sweep_resolves_as_when_measured(sweep):
+    point, differences = FIRST_POINTS[sweep]
+    expected = {**INPUT_EMBEDDINGS_CPU_FIRST_POINT, **differences}
+    got = flat_config([f"sweep={sweep}", *point])
+    changed = {k: (expected.get(k, "(unset)"), got.get(k, "(unset)"))
+               for k in sorted(set(expected) | set(got)) if expected.get(k, "(unset)") != got.get(k, "(unset)")}
+    assert not changed, f"sweep={sweep} no longer resolves as measured (key: (measured, now)): {changed}"
+
+
+def test_bundle_differs_from_the_default_by_the_residual_decoder():
+    default, bundle = flat_config([]), flat_config(["experiment=cpu_demo_v1"])
+    assert {k for k in default if default[k] != bundle[k]} == {"decoder.residual"}
+    assert bundle["decoder.residual"] is True
+
+
+def test_a_trainability_choice_on_the_command_line_replaces_the_bundle():
+    cfg = compose(["sweep=input_embeddings_cpu", "trainability=paper"])
+    assert (cfg.decoder.residual, cfg.latents.init_std, cfg.azimuth_bias.kappa) == (False, 0.02, 0.0)
