@@ -1,4 +1,4 @@
-# Build the nuScenes label cache once (see README.md, section nuScenes):
+# Build the nuScenes label cache once (see docs/nuscenes.md):
 #   python src/prepare.py data=nuscenes data.dataroot=/path/to/nuscenes data.version=v1.0-trainval grid=setting2
 # Re-running resumes an interrupted run and reuses every label file that verifies.
 defaults:

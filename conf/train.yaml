@@ -10,7 +10,7 @@ defaults:
   - logger: wandb
   - launcher: basic
   - _self_
-  - trainability: null     # paper | init_std | residual | azimuth | azimuth_std (= the default) | all (README)
+  - trainability: null     # paper | init_std | residual | azimuth | azimuth_std (= the default) | all (docs/trainability.md)
   - experiment: null
   - sweep: null
 
@@ -35,12 +35,12 @@ latents:
   mlp_ratio: 1.0           # MLP hidden width / d_model (official code: 1)
 decoder:
   heads: 4                 # decoder cross-attention heads (paper: 16)
-  residual: false          # residual decoder cross-attention (paper: false; README "Trainability options")
+  residual: false          # residual decoder cross-attention (paper: false; docs/trainability.md)
   query_dim: 64            # MLP_bev width = BEV feature channels (paper: 256)
   query_downsample: 2      # queries on a grid q times coarser, upsampled before the BEV CNN (paper: 1)
   bev_cnn_width: 16        # BEV CNN stem width (paper/LSS: 64)
 azimuth_bias:
-  kappa: 16.0              # 0 = off (paper); see README "Trainability options"
+  kappa: 16.0              # 0 = off (paper); see docs/trainability.md
   learned: false           # learn kappa
   fade_steps: 0            # >0: scale the bias from 1 to 0 over this many steps
 

@@ -1,6 +1,6 @@
 # @package _global_
-# The trainability options of the CPU demo (README, "Trainability options"): the paper's recipe,
-# each option alone, azimuth bias + latent init std, and all three (the CPU default), 2 seeds, a
+# The trainability options of the CPU demo (docs/trainability.md): the paper's three settings,
+# each option alone, azimuth bias + latent init std (the CPU default), and all three, 2 seeds, a
 # fixed number of steps per point so the learning curves compare step for step.
 #   python src/train.py -m sweep=trainability_cpu        # 12 points, about 70 min on 2 cores
 #   python src/report.py multirun/trainability_cpu

@@ -1,7 +1,7 @@
 # nuScenes (real data). Prepare the label cache once, then train:
 #   python src/prepare.py data=nuscenes data.dataroot=/path/to/nuscenes data.version=v1.0-trainval grid=setting2
 #   python src/train.py  data=nuscenes data.dataroot=/path/to/nuscenes experiment=paper_setting2_vis0
-# (train also builds a missing cache itself when auto_prepare is true). See README.md, section nuScenes.
+# (train also builds a missing cache itself when auto_prepare is true). See docs/nuscenes.md.
 _target_: lara.data.nuscenes.NuScenesDataModule
 dataroot: ???              # folder holding v1.0-trainval/ (or v1.0-mini/), samples/, maps/
 version: v1.0-trainval     # v1.0-trainval | v1.0-mini

@@ -3,7 +3,7 @@
 # multi-tasking, as CVT and LaRa do), paper hyper-parameters, Setting 2 grid (CVT's 200 x 200).
 # Reported drivable IoU: 75.2 (LaRa), 74.3 (CVT). CVT's "road" is the map expansion's lane +
 # road_segment; ours is the expansion's drivable_area layer, or the v1.0 semantic-prior mask
-# when no expansion is installed (see README.md, section nuScenes), so expect a few points of difference.
+# when no expansion is installed (see docs/nuscenes.md), so expect a few points of difference.
 # Run:  python src/train.py data=nuscenes data.dataroot=/path/to/nuscenes experiment=nuscenes_drivable trainer=ddp trainer.devices=4
 defaults:
   - paper_setting2_vis0

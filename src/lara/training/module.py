@@ -20,7 +20,7 @@ def make_adamw(parameters, lr: float, weight_decay: float, fused: bool | None = 
     """AdamW, fused when every parameter is a CPU or CUDA float tensor (fused=None: decide).
 
     The fused update is one kernel over all parameters instead of a loop of small ops, the same
-    maths; measured with benchmarks/bench_model.py (--optimiser) on the 2-core CPU, see README.
+    maths; measured with benchmarks/bench_model.py (--optimiser) on the 2-core CPU, see docs/performance.md.
     """
     params = list(parameters)
     if fused is None:

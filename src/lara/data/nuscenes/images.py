@@ -1,6 +1,6 @@
 """Camera image path: decode + resize + crop a nuScenes JPEG, with the intrinsics to match.
 
-Two ways, measured in benchmarks/bench_images.py (numbers in README.md, section nuScenes):
+Two ways, measured in benchmarks/bench_images.py (numbers in docs/nuscenes.md, "Image path"):
 - "pil_bicubic": the official LaRa code's way (PIL full decode, bicubic resize, crop);
 - "cv2_reduced" (default): OpenCV decodes at half size in the DCT domain
   (IMREAD_REDUCED_COLOR_2: 1600 x 900 -> 800 x 450), then INTER_AREA to the target.

@@ -3,7 +3,7 @@
 Why not the devkit: `nuscenes-devkit` 1.2.0 pins numpy < 2 (this project runs numpy 2), pulls
 matplotlib, scikit-learn, pycocotools, shapely and friends, and `NuScenes()` insists on all 13
 tables. The schema itself is plain JSON lists of records keyed by `token`; reading the nine
-tables we use is a few lines (measurements in README.md, section nuScenes).
+tables we use is a few lines (measurements in docs/nuscenes.md, "Why no devkit").
 
 Only the prepare step uses this module: training reads the label cache and the images.
 """
