@@ -51,18 +51,50 @@ def with_ego_marker(img: np.ndarray) -> np.ndarray:
     return out
 
 
-def example_image(images_rgb, cameras, target: np.ndarray, prob: np.ndarray, height: int = 200) -> np.ndarray:
-    """Cameras mosaic | ground truth | prediction, one RGB uint8 picture (for W&B and PNGs).
+TASK_COLOURS = {"vehicle": (80, 200, 255), "drivable": (120, 230, 120)}
+PREDICTION_COLOUR = (255, 180, 60)
+TITLE_HEIGHT = 18  # px of the title strip above each panel
+SEPARATOR = 4  # px of white between panels
 
-    target, prob: [X, Y] for one task.
+
+def titled(img: np.ndarray, title: str) -> np.ndarray:
+    """A black strip with `title` in white above an RGB uint8 picture."""
+    strip = np.zeros((TITLE_HEIGHT, img.shape[1], 3), np.uint8)
+    cv2.putText(strip, title, (3, TITLE_HEIGHT - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+    return np.concatenate([strip, img], axis=0)
+
+
+def fit_height(img: np.ndarray, height: int) -> np.ndarray:
+    scale = height / img.shape[0]
+    return cv2.resize(img, (max(1, int(round(img.shape[1] * scale))), height), interpolation=cv2.INTER_NEAREST)
+
+
+def example_panels(images_rgb, cameras, targets: np.ndarray, probs: np.ndarray, tasks,
+                   sample_ious=None, height: int = 200) -> list[tuple[str, np.ndarray]]:
+    """(title, picture) of each panel: the cameras, then ground truth and prediction per task.
+
+    targets, probs: [T, X, Y]; sample_ious: the IoU of this sample per task (or None).
+    Every picture is RGB uint8, `height` px high, BEV panels forward-up with the ego marked.
     """
-    mosaic = camera_mosaic(images_rgb, cameras)
+    panels = [("cameras", fit_height(camera_mosaic(images_rgb, cameras), height))]
+    for t, task in enumerate(tasks):
+        colour = TASK_COLOURS.get(task, (255, 255, 255))
+        iou = "" if sample_ious is None else f" (IoU {sample_ious[t]:.3f})"
+        panels.append((f"ground truth: {task}", fit_height(with_ego_marker(colourise(targets[t], colour)), height)))
+        panels.append((f"prediction: {task}{iou}",
+                       fit_height(with_ego_marker(colourise(probs[t], PREDICTION_COLOUR)), height)))
+    return panels
 
-    def fit(img):
-        scale = height / img.shape[0]
-        return cv2.resize(img, (max(1, int(round(img.shape[1] * scale))), height), interpolation=cv2.INTER_NEAREST)
 
-    gt = with_ego_marker(colourise(target, (80, 200, 255)))
-    pr = with_ego_marker(colourise(prob, (255, 180, 60)))
-    sep = np.full((height, 4, 3), 255, np.uint8)
-    return np.concatenate([fit(mosaic), sep, fit(gt), sep, fit(pr)], axis=1)
+def example_image(images_rgb, cameras, targets: np.ndarray, probs: np.ndarray, tasks,
+                  header: str = "", sample_ious=None, height: int = 200) -> np.ndarray:
+    """Cameras | ground truth, prediction of every task, titled, under a `header` line: one
+    RGB uint8 picture (W&B val/bev_examples and the PNGs of runs without W&B).
+
+    targets, probs: [T, X, Y]; see example_panels.
+    """
+    panels = [titled(img, title) for title, img in
+              example_panels(images_rgb, cameras, targets, probs, tasks, sample_ious, height)]
+    sep = np.full((panels[0].shape[0], SEPARATOR, 3), 255, np.uint8)
+    row = np.concatenate([part for p in panels for part in (p, sep)][:-1], axis=1)
+    return titled(row, header) if header else row

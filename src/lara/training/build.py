@@ -94,6 +94,30 @@ def run_tags(cfg: DictConfig, choices: dict) -> list[str]:
     ] + [str(t) for t in cfg.logger.get("tags", [])]
 
 
+# Config groups that tell single runs apart (shown in the run name when chosen).
+NAME_GROUPS = ("experiment", "trainability", "input_emb", "query")
+
+
+def run_name(cfg: DictConfig, choices: dict, override_dirname: str | None = None) -> str:
+    """The W&B run name: a sweep point's Hydra override dirname (`input_emb=rays,seed=0`, the
+    name of its multirun folder; the sweep is the run's group), or for a single run its name
+    and group choices followed by its command-line overrides (`lara:input_emb=rays,query=coords,latents.N=64`).
+    """
+    if override_dirname is None:
+        from hydra.core.hydra_config import HydraConfig
+
+        override_dirname = HydraConfig.get().job.override_dirname if HydraConfig.initialized() else ""
+    if cfg.sweep_name:
+        return override_dirname or str(cfg.name)
+    overridden = {o.split("=", 1)[0] for o in override_dirname.split(",") if "=" in o}
+    shown = [f"{g}={choices[g]}" for g in NAME_GROUPS if choices.get(g) is not None and g not in overridden]
+    return f"{cfg.name}:" + ",".join(shown + ([override_dirname] if override_dirname else []))
+
+
+# Prefixes of the keys the training logs; each is plotted against Lightning's step.
+LOGGED_PREFIXES = ("train/", "val/", "test/", "lr-")
+
+
 def build_logger(cfg: DictConfig, output_dir: Path, choices: dict):
     kind = cfg.logger.kind
     if kind == "none":
@@ -109,7 +133,7 @@ def build_logger(cfg: DictConfig, output_dir: Path, choices: dict):
         logger = WandbLogger(
             project=cfg.logger.project,
             entity=cfg.logger.entity,
-            name=cfg.name,
+            name=run_name(cfg, choices),
             group=cfg.sweep_name or None,
             tags=run_tags(cfg, choices),
             save_dir=str(output_dir),
@@ -119,8 +143,11 @@ def build_logger(cfg: DictConfig, output_dir: Path, choices: dict):
         logger.experiment.config.update(
             {"config": OmegaConf.to_container(cfg, resolve=True), "choices": choices}, allow_val_change=True
         )
-        for key in ("val/iou", "val/iou_vis40"):
-            logger.experiment.define_metric(key, summary="max")
+        # The x axis of every curve is Lightning's step (WandbLogger logs it with each row), not
+        # W&B's count of log calls. The summary of a logged key is its last value; the best
+        # validation goes to plain `best/...` summary keys (lara.training.callbacks.BestValSummary).
+        for prefix in LOGGED_PREFIXES:
+            logger.experiment.define_metric(f"{prefix}*", step_metric="trainer/global_step")
         return logger
     raise ValueError(f"logger.kind must be wandb, csv or none, got {kind!r}")
 

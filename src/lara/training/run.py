@@ -24,7 +24,7 @@ from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
 from lara.training.build import build_datamodule, build_logger, build_module, trainer_kwargs
-from lara.training.callbacks import BevExampleImages
+from lara.training.callbacks import BevExampleImages, logging_callbacks
 
 log = logging.getLogger(__name__)
 
@@ -246,7 +246,7 @@ def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: dict) -> dict
 
     ckpt_dir = output_dir / "checkpoints"
     checkpoint, latest = checkpoint_callbacks(ckpt_dir)
-    callbacks = [checkpoint, latest, BevExampleImages(dm.cameras, cfg.callbacks.image_every_n_val)]
+    callbacks = [checkpoint, latest, *logging_callbacks(cfg)]
     logger = build_logger(cfg, output_dir, choices)
     kwargs = trainer_kwargs(cfg)
     if cfg.max_minutes:
@@ -302,6 +302,7 @@ def evaluate_checkpoint(
     noise_seed: int = 0,
     quiet: bool = False,
     output_dir=None,
+    callbacks=(),
 ) -> dict | None:
     """Metrics of a checkpoint on a split (fractions, keys like "test/iou").
 
@@ -309,7 +310,8 @@ def evaluate_checkpoint(
     from the config stored in the checkpoint; `data_updates` (e.g. {"rig": "raised"}) changes
     keys of that data config. `drop_cameras` / `extrinsic_noise_deg` change the rig the model is
     shown (lara.training.perturb.PerturbedRig). `quiet` hides Lightning's progress bar and banners.
-    Nothing is written (no logger, no checkpoints); `output_dir` is only Lightning's root dir.
+    Nothing is written (no logger, no checkpoints) but what `callbacks` write (eval.py: a PNG of a
+    prediction); `output_dir` is Lightning's root dir, where such callbacks write.
     """
     from lara.training.perturb import PerturbedRig, kept_camera_indices
 
@@ -348,7 +350,7 @@ def evaluate_checkpoint(
     kwargs = trainer_kwargs(run_cfg)
     if quiet:
         kwargs.update(enable_progress_bar=False, enable_model_summary=False)
-    trainer = L.Trainer(**kwargs, logger=False, default_root_dir=None if output_dir is None else str(output_dir))
+    trainer = L.Trainer(**kwargs, logger=False, callbacks=list(callbacks), default_root_dir=None if output_dir is None else str(output_dir))
     if split == "test":
         trainer.test(module, datamodule=dm, verbose=False)
         return module.last_test
@@ -372,6 +374,7 @@ def evaluate(cfg: DictConfig) -> dict:
         extrinsic_noise_deg=noise,
         noise_seed=cfg.eval.noise_seed,
         output_dir=output_dir,
+        callbacks=[BevExampleImages()],  # the first sample's picture as a PNG in <output_dir>/bev_examples/
     )
     ckpt_path = Path(str(cfg.ckpt_path)).expanduser()
     record = {
