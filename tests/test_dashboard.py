@@ -10,39 +10,35 @@ from omegaconf import OmegaConf
 
 from lara.analysis import dashboard
 from lara.analysis.dashboard import (
+    STEP_KEY,
     DashboardOffline,
     ablation_for,
     build_workspace,
     check_online,
-    dashboard_metrics,
     known_sweeps,
-    panel_metric_keys,
+    panel_keys,
+    sweep_distance_bands,
+    view_name,
 )
-from lara.training.metrics import IMAGE_KEY, LOGGED_METRICS, band_name
+from lara.training.callbacks import MASKS_KEY
+from lara.training.metrics import IMAGE_KEY, band_name
 
 REPO = Path(__file__).resolve().parents[1]
 SWEEPS = REPO / "sweeps"
-BANDS = [tuple(b) for b in OmegaConf.load(REPO / "conf" / "train.yaml").metrics.distance_bands]
-
-
-def band_keys(split: str) -> set[str]:
-    return {f"{split}/{band_name(lo, hi)}" for lo, hi in BANDS}
-
-
-def test_dashboard_reads_only_logged_metrics():
-    logged = set(LOGGED_METRICS) | band_keys("val")
-    assert set(dashboard_metrics(BANDS)) <= logged
-    # The headline metrics are all on the dashboard.
-    assert {"val/iou", "val/iou_vis40", "test/iou", "train/loss"} <= set(dashboard_metrics(BANDS))
 
 
 @pytest.mark.parametrize("sweep", known_sweeps())
 def test_workspace_sections_and_panel_keys(sweep):
-    workspace = build_workspace(sweep, entity="someone", project="lara-lab", distance_bands=BANDS)
+    workspace = build_workspace(sweep, entity="someone", project="lara-lab")
     names = [s.name for s in workspace.sections]
     assert len(names) == 5 and all(n.startswith(f"{sweep}: ") for n in names)
     assert any("IoU during training" in n for n in names) and any("parallel coordinates" in n for n in names)
-    assert panel_metric_keys(workspace) == set(LOGGED_METRICS) | band_keys("val") | {IMAGE_KEY}
+    keys = panel_keys(workspace)
+    bands = {f"best/val/{band_name(lo, hi)}" for lo, hi in sweep_distance_bands(sweep)}
+    # Over runs, panels read plain summary keys: the best validation and the test of its checkpoint.
+    assert keys["summary"] == {"best/val/iou", "best/val/iou_vis40", "test/iou", "test/iou_vis40"} | bands
+    assert keys["history"] == {"val/iou", "val/iou_vis40", "train/loss", "val/loss", "lr-AdamW", IMAGE_KEY, MASKS_KEY}
+    assert keys["x"] == {STEP_KEY}  # Lightning's step, not W&B's count of log calls
     panels = [p for s in workspace.sections for p in s.panels]
     key = ablation_for(sweep).key
     # Curves and bars group runs by the swept key (mean over seeds).
@@ -50,12 +46,56 @@ def test_workspace_sections_and_panel_keys(sweep):
         if isinstance(panel, (wr.LinePlot, wr.BarPlot)):
             assert panel.groupby.name == key and panel.groupby_aggfunc == "mean"
     assert sum(isinstance(p, wr.ParallelCoordinatesPlot) for p in panels) == 1
-    assert any(isinstance(p, wr.MediaBrowser) and p.media_keys == [IMAGE_KEY] for p in panels)
-    # Only this sweep's runs: W&B group = sweep name.
+    assert {k for p in panels if isinstance(p, wr.MediaBrowser) for k in p.media_keys} == {IMAGE_KEY, MASKS_KEY}
+    # Only this sweep's finished runs: W&B group = sweep name, state finished.
     spec = workspace._to_model().model_dump(by_alias=True, exclude_none=True)
     runset = spec["spec"]["section"]["runSets"][0]
-    assert runset["filters"]["filters"][0]["key"] == {"section": "run", "name": "group"}
-    assert runset["filters"]["filters"][0]["value"] == sweep
+    filters = {(f["key"]["name"], f["value"]) for f in runset["filters"]["filters"]}
+    assert filters == {("group", sweep), ("state", "finished")}
+
+
+def test_distance_bands_come_from_the_sweep_config():
+    # The paper experiments log 0-20 / 20-35 / 35-50 m (setting 1, 100 m x 50 m, adds 35-56 m);
+    # the CPU twins the default bands of conf/train.yaml.
+    assert sweep_distance_bands("input_embeddings") == ((0, 20), (20, 35), (35, 50))
+    assert (35, 56) in sweep_distance_bands("settings_visibility")
+    default = tuple(tuple(map(float, b)) for b in OmegaConf.load(REPO / "conf" / "train.yaml").metrics.distance_bands)
+    assert sweep_distance_bands("input_embeddings_cpu") == default
+    keys = panel_keys(build_workspace("sensitivity_N", "e", "p"))["summary"]
+    assert {"best/val/iou_0_20m", "best/val/iou_20_35m", "best/val/iou_35_50m"} <= keys
+    assert not any(k.endswith("_0_10m") for k in keys)
+
+
+def test_saving_again_updates_the_view_of_that_name(monkeypatch):
+    """A fake W&B server: the second save of a sweep's view updates it, no duplicate."""
+    from wandb_workspaces.workspaces import internal
+
+    server = []  # the project's views: dicts with name, id, display name, spec
+
+    def from_name(entity, project, name):
+        found = [v for v in server if v["name"] == name]
+        if not found:
+            raise ValueError(f"Workspace `{name}` not found in project `{project}`")
+        return internal.View(entity=entity, project=project, display_name=found[0]["display"], name=name,
+                             id=found[0]["id"], spec=found[0]["spec"])
+
+    def upsert(view):
+        if view.id:  # an update of the view with this id
+            (stored,) = [v for v in server if v["id"] == view.id]
+            stored.update(spec=view.spec, display=view.display_name)
+        else:  # a new view (the server does not merge by name)
+            server.append({"name": view.name, "id": f"id{len(server)}", "display": view.display_name,
+                           "spec": view.spec})
+        return {"upsertView": {"view": {"name": view.name, "id": view.id or server[-1]["id"]}}}
+
+    monkeypatch.setattr(internal.View, "from_name", classmethod(lambda cls, *a: from_name(*a)))
+    monkeypatch.setattr(internal, "upsert_view2", upsert)
+    monkeypatch.setattr(dashboard.ws.Workspace, "url", property(lambda self: f"https://w/{self._internal_name}"))
+    for _ in range(2):
+        dashboard.save_workspace(build_workspace("sensitivity_L_cpu", "e", "p"))
+    dashboard.save_workspace(build_workspace("sensitivity_M_cpu", "e", "p"))
+    assert [v["display"] for v in server] == ["LaRa ablation: sensitivity_L_cpu", "LaRa ablation: sensitivity_M_cpu"]
+    assert server[0]["name"] == view_name("sensitivity_L_cpu") != view_name("sensitivity_M_cpu")
 
 
 def test_numeric_sweeps_get_a_scatter_against_the_key():
@@ -96,8 +136,9 @@ def test_offline_fails_fast_with_the_sync_hint(monkeypatch):
         check_online()
     monkeypatch.delenv("WANDB_MODE")
     monkeypatch.delenv("WANDB_API_KEY", raising=False)
-    monkeypatch.setenv("HOME", "/nonexistent")  # no ~/.netrc
-    with pytest.raises(DashboardOffline, match="wandb login"):
+    monkeypatch.setenv("HOME", "/nonexistent")  # no ~/.netrc, no wandb settings
+    monkeypatch.setenv("NETRC", "/nonexistent/.netrc")
+    with pytest.raises(DashboardOffline, match="no W&B API key.*wandb login"):
         check_online()
 
 

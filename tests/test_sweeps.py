@@ -79,7 +79,7 @@ def test_cpu_sweeps_fit_the_two_hour_budget(path):
 @pytest.mark.parametrize("path", SWEEPS, ids=lambda p: p.stem)
 def test_wandb_sweep_matches_the_hydra_grid(path):
     spec = yaml.safe_load((path.parent / "wandb" / path.name).read_text())
-    assert spec["method"] == "grid" and spec["metric"] == {"name": "val/iou", "goal": "maximize"}
+    assert spec["method"] == "grid" and spec["metric"] == {"name": "best/val/iou", "goal": "maximize"}
     assert {k: [str(v) for v in p["values"]] for k, p in spec["parameters"].items()} == grid_of(path)
     assert f"sweep={path.stem}" in spec["command"] and "${args_no_hyphens}" in spec["command"]
 

@@ -3,9 +3,10 @@
 #   wandb agent <entity>/<project>/<sweep id>   # run on as many machines as you like
 # Each agent run is a single `python src/train.py sweep=... key=value` run (no -m), logged online.
 program: src/train.py
+project: lara-lab  # = logger.project (conf/logger/wandb.yaml): the agent logs to the sweep's project
 method: grid
 metric:
-  name: val/iou
+  name: best/val/iou  # summary key: val/iou of the best validation (lara.training.callbacks)
   goal: maximize
 parameters:
   latents.N:

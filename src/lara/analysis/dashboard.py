@@ -1,21 +1,28 @@
 """W&B dashboards as code: one saved workspace view per ablation sweep (wandb-workspaces).
 
-What the training logs and this file relies on (lara.training.build / metrics):
-- runs are grouped by `sweep_name` (W&B group) and tagged `input_emb=<choice>`, `N=<n>`, ...;
+What the training logs and this file relies on (lara.training.build / callbacks / metrics):
+- runs are grouped by `sweep_name` (W&B group), named by their sweep point (`input_emb=rays,seed=0`)
+  and tagged `input_emb=<choice>`, `N=<n>`, ...;
 - the run config holds the resolved Hydra config under `config` and the group choices under
   `choices` (so `choices.input_emb` is "rays", `config.latents.N` is 64);
-- `val/iou` and `val/iou_vis40` are defined with summary max, so bar charts over runs show the
-  best IoU of each run; `val/bev_examples` is the cameras + ground truth + prediction image.
+- curves (history) are logged against `trainer/global_step`; the summary holds plain
+  `best/val/<iou key>` (the validation with the best val/iou, as `best` in metrics.json) and the
+  test IoUs of the best checkpoint (`test/...`); `val/bev_examples` is the titled cameras + ground
+  truth + prediction picture, `val/bev_masks` the BEV with toggleable masks.
 
 Each workspace has one section per view of the ablation: IoU against step grouped by the swept
 key (mean over seeds, std band), best IoU by the swept key (bars, mean over seeds), a
-parallel-coordinates panel (swept key, seed -> IoU), the BEV example images, and the losses.
-Building the object needs no network; saving it does, and fails fast with a clear message.
+parallel-coordinates panel (swept key, seed -> IoU), the BEV example images, the IoU per
+distance band (bands read from the sweep's config) and the losses and learning rate. Only the
+sweep's finished runs are shown. Building the object needs no network; saving it does, and
+fails fast with a clear message. Saving again updates the sweep's view (a stable view name).
 """
 
 from __future__ import annotations
 
-import netrc
+import functools
+import hashlib
+import itertools
 import os
 import socket
 from dataclasses import dataclass
@@ -27,6 +34,7 @@ import wandb_workspaces.workspaces as ws
 from omegaconf import OmegaConf
 from wandb_workspaces import expr
 
+from lara.training.callbacks import BEST_PREFIX, MASKS_KEY
 from lara.training.metrics import IMAGE_KEY, band_name
 
 
@@ -34,6 +42,8 @@ REPO = Path(__file__).resolve().parents[3]
 SWEEPS_DIR = REPO / "sweeps"
 CONF_DIR = REPO / "conf"
 SEED_KEY = "seed"
+STEP_KEY = "trainer/global_step"  # Lightning's WandbLogger logs it with every row
+LR_KEY = "lr-AdamW"  # LearningRateMonitor's name: lr-<optimizer class>
 LABELS = {
     "experiment": "setting and visibility",
     "input_emb": "input embedding",
@@ -56,6 +66,37 @@ def known_sweeps(sweeps_dir: Path = SWEEPS_DIR) -> list[str]:
     return sorted(p.stem for p in Path(sweeps_dir).glob("*.yaml"))
 
 
+def sweep_grid(sweep: str, sweeps_dir: Path = SWEEPS_DIR) -> dict[str, list[str]]:
+    """hydra.sweeper.params of a sweep file: key -> values."""
+    path = Path(sweeps_dir) / f"{sweep}.yaml"
+    if not path.exists():
+        raise ValueError(f"unknown sweep {sweep!r}: no {path} (known sweeps: {', '.join(known_sweeps(sweeps_dir))})")
+    params = OmegaConf.load(path).hydra.sweeper.params
+    return {str(k): [v.strip() for v in str(vals).split(",")] for k, vals in params.items()}
+
+
+@functools.lru_cache(maxsize=None)  # composing every point takes a while; the files do not change
+def sweep_distance_bands(sweep: str, conf_dir: Path = CONF_DIR) -> tuple[tuple[float, float], ...]:
+    """metrics.distance_bands of the sweep's points, as train.py composes them (`sweep=<name>`
+    and each value of the swept keys; seeds do not change it). Points with other bands (one
+    experiment per point) add theirs, in order."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    grid = {k: v for k, v in sweep_grid(sweep).items() if k != SEED_KEY}
+    points = [[f"{k}={v}" for k, v in zip(grid, values)] for values in itertools.product(*grid.values())]
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    bands: list[tuple[float, float]] = []
+    with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
+        for point in points:
+            cfg = compose(config_name="train", overrides=[f"sweep={sweep}", *point])
+            for lo, hi in OmegaConf.to_container(cfg.metrics.distance_bands):
+                if (float(lo), float(hi)) not in bands:
+                    bands.append((float(lo), float(hi)))
+    return tuple(bands)
+
+
 def ablation_for(sweep: str, sweeps_dir: Path = SWEEPS_DIR) -> Ablation:
     """What a sweep varies, read from its file in sweeps/ (the one source of the grid).
 
@@ -63,10 +104,7 @@ def ablation_for(sweep: str, sweeps_dir: Path = SWEEPS_DIR) -> Ablation:
     (latents.N=64) under `config`, as lara.training.build logs them.
     """
     path = Path(sweeps_dir) / f"{sweep}.yaml"
-    if not path.exists():
-        raise ValueError(f"unknown sweep {sweep!r}: no {path} (known sweeps: {', '.join(known_sweeps(sweeps_dir))})")
-    params = OmegaConf.load(path).hydra.sweeper.params
-    swept = {k: str(v).split(",") for k, v in params.items() if k != SEED_KEY and len(str(v).split(",")) > 1}
+    swept = {k: v for k, v in sweep_grid(sweep, sweeps_dir).items() if k != SEED_KEY and len(v) > 1}
     if len(swept) != 1:
         raise ValueError(f"{path}: hydra.sweeper.params must sweep exactly one key besides {SEED_KEY}, "
                          f"got {sorted(swept)}")
@@ -76,43 +114,43 @@ def ablation_for(sweep: str, sweeps_dir: Path = SWEEPS_DIR) -> Ablation:
     return Ablation(in_wandb, LABELS.get(key, key), numeric)
 
 
-def iou_metrics(split: str = "val", distance_bands=((0, 10), (10, 20), (20, 36))) -> list[str]:
+def best_key(key: str) -> str:
+    """The summary key of a logged IoU at the best validation (lara.training.callbacks)."""
+    return f"{BEST_PREFIX}{key}"
+
+
+def iou_metrics(split: str = "val", distance_bands=()) -> list[str]:
     """The IoU keys the training logs for one split: all vehicles, vis > 40 %, per distance band."""
     return [f"{split}/iou", f"{split}/iou_vis40"] + [f"{split}/{band_name(lo, hi)}" for lo, hi in distance_bands]
 
 
-def dashboard_metrics(distance_bands=((0, 10), (10, 20), (20, 36))) -> list[str]:
-    """Every scalar key a panel of the dashboard reads (checked against LOGGED_METRICS in the tests)."""
-    return ["train/loss", "val/loss", *iou_metrics("val", distance_bands), "test/iou", "test/iou_vis40"]
-
-
-def build_workspace(sweep: str, entity: str, project: str,
-                    distance_bands=((0, 10), (10, 20), (20, 36))) -> ws.Workspace:
-    """The saved view for one sweep: only its runs (W&B group = sweep name), grouped by the swept key."""
+def build_workspace(sweep: str, entity: str, project: str, distance_bands=None) -> ws.Workspace:
+    """The saved view for one sweep: its finished runs (W&B group = sweep name), grouped by the
+    swept key. distance_bands: None = the sweep's (sweep_distance_bands)."""
     ablation = ablation_for(sweep)
+    bands = sweep_distance_bands(sweep) if distance_bands is None else [tuple(b) for b in distance_bands]
     group = wr.Config(ablation.key)
     by_key = dict(groupby=group, groupby_aggfunc="mean", groupby_rangefunc="stddev")
-    bands = iou_metrics("val", distance_bands)[2:]
+    best_iou, best_vis40 = best_key("val/iou"), best_key("val/iou_vis40")
+    best_bands = [best_key(k) for k in iou_metrics("val", bands)[2:]]
     best_panels = [
-        # Bars read the run summary, which is the max over validations (define_metric).
-        wr.BarPlot(title=f"best val/iou by {ablation.label}", metrics=["val/iou"], orientation="v", **by_key),
-        wr.BarPlot(title=f"best val/iou_vis40 by {ablation.label}", metrics=["val/iou_vis40"],
-                   orientation="v", **by_key),
+        wr.BarPlot(title=f"best val/iou by {ablation.label}", metrics=[best_iou], orientation="v", **by_key),
+        wr.BarPlot(title=f"best val/iou_vis40 by {ablation.label}", metrics=[best_vis40], orientation="v", **by_key),
         wr.BarPlot(title="test IoU (best checkpoint)", metrics=["test/iou", "test/iou_vis40"],
                    orientation="v", **by_key),
-        wr.ScalarChart(title="best val/iou, mean over the visible runs", metric="val/iou", groupby_aggfunc="mean"),
+        wr.ScalarChart(title="best val/iou, mean over the visible runs", metric=best_iou, groupby_aggfunc="mean"),
     ]
     if ablation.numeric:
         # Fig. 3 view: one dot per run, best IoU against N (M, L) on a log axis.
         best_panels.insert(0, wr.ScatterPlot(title=f"best val/iou against {ablation.label}",
-                                             x=wr.Config(ablation.key), y=wr.SummaryMetric("val/iou"),
+                                             x=wr.Config(ablation.key), y=wr.SummaryMetric(best_iou),
                                              log_x=True, running_ymean=True))
     sections = [
         ws.Section(
             name=f"{sweep}: IoU during training, by {ablation.label}",
             panels=[
-                wr.LinePlot(title="val/iou (mean ± std over seeds)", x="Step", y=["val/iou"], **by_key),
-                wr.LinePlot(title="val/iou_vis40 (mean ± std over seeds)", x="Step", y=["val/iou_vis40"], **by_key),
+                wr.LinePlot(title="val/iou (mean ± std over seeds)", x=STEP_KEY, y=["val/iou"], **by_key),
+                wr.LinePlot(title="val/iou_vis40 (mean ± std over seeds)", x=STEP_KEY, y=["val/iou_vis40"], **by_key),
             ],
             is_open=True,
         ),
@@ -126,56 +164,69 @@ def build_workspace(sweep: str, entity: str, project: str,
                         wr.ParallelCoordinatesPlotColumn(metric=wr.Config(ablation.key),
                                                          display_name=ablation.label),
                         wr.ParallelCoordinatesPlotColumn(metric=wr.Config(f"config.{SEED_KEY}"), display_name="seed"),
-                        wr.ParallelCoordinatesPlotColumn(metric=wr.SummaryMetric("val/iou")),
-                        wr.ParallelCoordinatesPlotColumn(metric=wr.SummaryMetric("val/iou_vis40")),
+                        wr.ParallelCoordinatesPlotColumn(metric=wr.SummaryMetric(best_iou)),
+                        wr.ParallelCoordinatesPlotColumn(metric=wr.SummaryMetric(best_vis40)),
                     ],
                 ),
             ],
             is_open=True,
         ),
         ws.Section(
-            name=f"{sweep}: BEV examples (cameras, ground truth, prediction)",
-            panels=[wr.MediaBrowser(title=IMAGE_KEY, media_keys=[IMAGE_KEY], num_columns=2)],
+            name=f"{sweep}: BEV examples (cameras, ground truth, prediction; masks to toggle)",
+            panels=[wr.MediaBrowser(title=key, media_keys=[key], num_columns=2) for key in (IMAGE_KEY, MASKS_KEY)],
             is_open=True,
         ),
         ws.Section(
-            name=f"{sweep}: IoU by distance and losses",
+            name=f"{sweep}: IoU by distance, losses and learning rate",
             panels=[
-                wr.BarPlot(title=f"best IoU per distance band by {ablation.label}", metrics=bands,
-                           orientation="v", **by_key),
-                wr.LinePlot(title="losses", x="Step", y=["train/loss", "val/loss"], **by_key),
+                wr.BarPlot(title=f"best IoU per distance band by {ablation.label} "
+                                 f"({', '.join(f'{lo:g}-{hi:g} m' for lo, hi in bands)})",
+                           metrics=best_bands, orientation="v", **by_key),
+                wr.LinePlot(title="losses", x=STEP_KEY, y=["train/loss", "val/loss"], **by_key),
+                wr.LinePlot(title="learning rate", x=STEP_KEY, y=[LR_KEY], **by_key),
             ],
             is_open=False,
         ),
     ]
-    return ws.Workspace(
+    workspace = ws.Workspace(
         name=f"LaRa ablation: {sweep}",
         entity=entity,
         project=project,
         sections=sections,
         settings=ws.WorkspaceSettings(max_runs=100),  # a sweep has (choices x seeds) runs, more than 10
         runset_settings=ws.RunsetSettings(
-            filters=expr.And(expr.Metric("group") == sweep),
+            filters=expr.And(expr.Metric("group") == sweep, expr.Metric("State") == "finished"),
             groupby=[expr.Config(ablation.key)],
         ),
     )
+    workspace._internal_name = view_name(sweep)  # save() upserts this view (wandb_workspaces)
+    return workspace
 
 
-def panel_metric_keys(workspace: ws.Workspace) -> set[str]:
-    """Every logged key the workspace's panels read (line/bar y, scalar, media keys)."""
-    keys: set[str] = set()
+def view_name(sweep: str) -> str:
+    """The stable internal name of a sweep's view, in wandb_workspaces' `nw-<id>-v` form."""
+    return f"nw-{hashlib.sha1(f'lara-lab:{sweep}'.encode()).hexdigest()[:11]}-v"
+
+
+def panel_keys(workspace: ws.Workspace) -> dict[str, set[str]]:
+    """What the workspace's panels read: `history` keys (curves, media), their `x` axes and
+    `summary` keys (bars, scalars, scatter and parallel-coordinates columns)."""
+    keys = {"history": set(), "x": set(), "summary": set()}
     for section in workspace.sections:
         for panel in section.panels:
             if isinstance(panel, wr.LinePlot):
-                keys.update(str(y) for y in panel.y)
+                keys["history"].update(str(y) for y in panel.y)
+                keys["x"].add(str(panel.x))
             elif isinstance(panel, wr.BarPlot):
-                keys.update(str(m) for m in panel.metrics)
+                keys["summary"].update(str(m) for m in panel.metrics)
             elif isinstance(panel, wr.ScalarChart):
-                keys.add(str(panel.metric))
+                keys["summary"].add(str(panel.metric))
             elif isinstance(panel, wr.ScatterPlot):
-                keys.add(panel.y.name)
+                keys["summary"].add(panel.y.name)
+            elif isinstance(panel, wr.ParallelCoordinatesPlot):
+                keys["summary"].update(c.metric.name for c in panel.columns if isinstance(c.metric, wr.SummaryMetric))
             elif isinstance(panel, wr.MediaBrowser):
-                keys.update(panel.media_keys)
+                keys["history"].update(panel.media_keys)
     return keys
 
 
@@ -184,33 +235,48 @@ class DashboardOffline(RuntimeError):
 
 
 def check_online(timeout_s: float = 3.0) -> None:
-    """Fail fast, before building anything, when the W&B server cannot be used."""
+    """Fail fast, before building anything, when the W&B server cannot be used.
+
+    The API key is looked up, and checked with the server, by wandb.login (WANDB_API_KEY, the
+    wandb settings files, ~/.netrc, as `wandb login` stores it), never by prompting.
+    """
+    import wandb
+    from wandb.errors import AuthenticationError
+
     hint = ("runs logged offline stay in <run dir>/wandb/offline-run-*; upload them with "
             "`wandb sync <dir>` on a machine with network, then run `python src/dashboard.py` there")
     if os.environ.get("WANDB_MODE", "").lower() in ("offline", "disabled", "dryrun"):
         raise DashboardOffline(f"WANDB_MODE={os.environ['WANDB_MODE']}: dashboards are saved to the W&B server; {hint}")
-    base_url = os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai")
+    base_url = wandb.setup().settings.base_url
+    if not wandb.login(prompt=False, verify=False):
+        raise DashboardOffline(f"no W&B API key for {base_url}: run `wandb login` first; {hint}")
     host = urlparse(base_url).hostname or base_url
-    if not os.environ.get("WANDB_API_KEY"):
-        try:
-            has_key = netrc.netrc().authenticators(host) is not None
-        except (FileNotFoundError, netrc.NetrcParseError):
-            has_key = False
-        if not has_key:
-            raise DashboardOffline(f"no W&B API key for {host} (WANDB_API_KEY unset, none in ~/.netrc): "
-                                   f"run `wandb login` first; {hint}")
     port = urlparse(base_url).port or (443 if base_url.startswith("https") else 80)
-    try:
+    try:  # a quick look first: wandb's own check waits for its HTTP timeout
         socket.create_connection((host, port), timeout=timeout_s).close()
     except OSError as err:
         raise DashboardOffline(f"cannot reach the W&B server {host}:{port} ({err}); {hint}") from err
+    try:
+        wandb.login(prompt=False, verify=True)
+    except AuthenticationError as err:
+        raise DashboardOffline(f"the W&B server {base_url} did not accept the API key ({err}); "
+                               f"run `wandb login --relogin`") from err
+
+
+def save_workspace(workspace: ws.Workspace) -> ws.Workspace:
+    """Save a view, updating the project's view of the same (stable) name if there is one."""
+    from wandb_workspaces.workspaces import internal
+
+    try:
+        existing = internal.View.from_name(workspace.entity, workspace.project, workspace._internal_name)
+    except ValueError:  # "Workspace ... not found": the first save creates it
+        existing = None
+    if existing is not None:
+        workspace._internal_id = existing.id
+    return workspace.save()
 
 
 def save_workspaces(sweeps: list[str], entity: str, project: str) -> list[str]:
     """Build and save one view per sweep; returns their URLs."""
     check_online()
-    urls = []
-    for sweep in sweeps:
-        workspace = build_workspace(sweep, entity, project).save()
-        urls.append(workspace.url)
-    return urls
+    return [save_workspace(build_workspace(sweep, entity, project)).url for sweep in sweeps]
