@@ -196,6 +196,7 @@ def test_return_attention_gives_the_weights_and_the_same_logits():
     tokens = 3 * 4 * 8  # C * h * w for 32 x 64 images at stride 8
     assert attention["input"].shape == (2, 4, 8, tokens)  # [B, cross_heads, N, C*h*w]
     assert attention["decoder"].shape == (2, 2, 10 * 15, 8)  # [B, decoder_heads, Xq*Yq, N]
+    assert attention["feat_hw"] == (4, 8)  # (h, w) of each camera's token grid
     torch.testing.assert_close(attention["input"].sum(-1), torch.ones(2, 4, 8))
     torch.testing.assert_close(logits, plain, atol=1e-5, rtol=1e-5)
 

@@ -213,5 +213,7 @@ class LaRa(nn.Module):
             bev = F.interpolate(bev, size=self.grid.shape, mode="bilinear", align_corners=False)
         logits = self.bev_cnn(bev)  # [B, T, X, Y]
         if return_attention:
-            return logits, {"input": input_attention, "decoder": decoder_attention}
+            # feat_hw: the (h, w) of each camera's token grid, to unflatten the input attention's
+            # C*h*w tokens (camera-major, then rows, then columns).
+            return logits, {"input": input_attention, "decoder": decoder_attention, "feat_hw": (h, w)}
         return logits

@@ -113,14 +113,18 @@ def check_checkpoint(path) -> Path:
     return load_checkpoint(path)[0]
 
 
-def load_checkpoint(path) -> tuple[Path, dict]:
-    """(path, loaded checkpoint), with check_checkpoint's errors."""
+def load_checkpoint(path, weights_only: bool = False) -> tuple[Path, dict]:
+    """(path, loaded checkpoint), with check_checkpoint's errors.
+
+    weights_only=True refuses pickled objects other than tensors and plain containers (the
+    attention study loads that way); its error names the type it refused.
+    """
     p = Path(str(path)).expanduser()
     if not p.is_file():
         raise FileNotFoundError(f"ckpt_path: no checkpoint file at {p}")
     try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=False)
-    except Exception as e:  # corrupt, truncated or not a torch file
+        ckpt = torch.load(p, map_location="cpu", weights_only=weights_only)
+    except Exception as e:  # corrupt, truncated, not a torch file, or (weights_only) stored objects
         raise ValueError(f"ckpt_path: {p} is not a readable checkpoint ({type(e).__name__}: {e})") from e
     if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
         raise ValueError(f"ckpt_path: {p} is not a Lightning checkpoint (no state_dict)")
@@ -289,6 +293,36 @@ def _clean(d: dict | None) -> dict | None:
 # ----------------------------------------------------------------------------- evaluation
 
 
+def checkpoint_config(ckpt_path, ckpt: dict, *, data=None, grid=None, data_updates=None) -> DictConfig:
+    """The training config stored in a checkpoint, with the evaluation's data and grid changes.
+
+    `data` (a whole data config: another dataset) replaces the stored one, `data_updates`
+    (e.g. {"rig": "raised"}) changes keys of it, `grid` replaces the grid.
+    """
+    train_cfg = ckpt.get("lara_config")
+    if not train_cfg:
+        raise ValueError(f"ckpt_path: {ckpt_path} has no lara_config (not written by src/train.py)")
+    run_cfg = OmegaConf.create(train_cfg)
+    if grid is not None:
+        run_cfg.grid = grid
+    if data is not None:
+        run_cfg.data = data  # replaces, not merges: another dataset has other keys
+    if data_updates:
+        unknown = [k for k in data_updates if k not in run_cfg.data]
+        if unknown:
+            raise ValueError(f"data keys {unknown} are not in the checkpoint's data config (keys: {sorted(run_cfg.data)})")
+        run_cfg.data = OmegaConf.merge(run_cfg.data, dict(data_updates))
+    run_cfg.data.grid = run_cfg.grid
+    return run_cfg
+
+
+def load_weights(module, ckpt: dict, ckpt_path) -> None:
+    """Load a checkpoint's state_dict into a module rebuilt from its config; any mismatch is an error."""
+    missing, unexpected = module.load_state_dict(ckpt["state_dict"], strict=False)
+    if missing or unexpected:
+        raise ValueError(f"ckpt_path: {ckpt_path} does not match the model: missing {missing[:5]}, unexpected {unexpected[:5]}")
+
+
 def evaluate_checkpoint(
     ckpt_path,
     *,
@@ -316,28 +350,13 @@ def evaluate_checkpoint(
     if split not in ("val", "test"):
         raise ValueError(f"split must be val or test, got {split!r}")
     ckpt_path, ckpt = load_checkpoint(ckpt_path)  # read once: checked and used
-    train_cfg = ckpt.get("lara_config")
-    if not train_cfg:
-        raise ValueError(f"ckpt_path: {ckpt_path} has no lara_config (not written by src/train.py)")
-    run_cfg = OmegaConf.create(train_cfg)
-    if grid is not None:
-        run_cfg.grid = grid
-    if data is not None:
-        run_cfg.data = data  # replaces, not merges: another dataset has other keys
-    if data_updates:
-        unknown = [k for k in data_updates if k not in run_cfg.data]
-        if unknown:
-            raise ValueError(f"data keys {unknown} are not in the checkpoint's data config (keys: {sorted(run_cfg.data)})")
-        run_cfg.data = OmegaConf.merge(run_cfg.data, dict(data_updates))
-    run_cfg.data.grid = run_cfg.grid
+    run_cfg = checkpoint_config(ckpt_path, ckpt, data=data, grid=grid, data_updates=data_updates)
     run_cfg.trainer = trainer_cfg
 
     L.seed_everything(int(run_cfg.seed), workers=True, verbose=not quiet)
     dm = build_datamodule(run_cfg)
     module = build_module(run_cfg, dm)
-    missing, unexpected = module.load_state_dict(ckpt["state_dict"], strict=False)
-    if missing or unexpected:
-        raise ValueError(f"ckpt_path: {ckpt_path} does not match the model: missing {missing[:5]}, unexpected {unexpected[:5]}")
+    load_weights(module, ckpt, ckpt_path)
     drop, noise = list(drop_cameras), float(extrinsic_noise_deg)
     if drop or noise:
         cameras = dm.cameras

@@ -1,0 +1,24 @@
+# The paper's attention study (section 4.4, supplementary "attention consistency across cameras"):
+#   python src/attention.py ckpt_path=<file> [split=val num_samples=50 latent=10 head=5]
+# The model (and, unless you pick `data=` / `grid=` here, the data) come from the checkpoint.
+# Writes attention.json (MSE on overlaps) and PNGs per plotted sample; see docs/attention.md.
+defaults:
+  - data: null
+  - grid: null
+  - _self_
+
+ckpt_path: ???
+split: val                 # train | val | test
+num_samples: null          # the MSE is averaged over the split's first num_samples (null: all of it)
+num_plot_samples: 2        # samples drawn (reprojection and polar plots)
+latent: 0                  # the latent (0..latents.N-1) of the reprojection and the single polar plot
+head: 0                    # its head (0..latents.cross_heads-1)
+bin_deg: 1.0               # width of the common azimuth bins the overlaps are compared on
+data_updates: {}           # keys merged into the checkpoint's data config, e.g. {rig: raised}
+batch_size: null           # null = the data config's val_batch_size
+device: cpu                # cpu | cuda
+progress: true
+
+hydra:
+  run:
+    dir: outputs/attention/${now:%Y-%m-%d}/${now:%H-%M-%S_%f}

@@ -1,0 +1,42 @@
+"""The attention study: `python src/attention.py ckpt_path=<file> [split=val num_samples=50 latent=10 head=5]`.
+
+Writes attention.json (the MSE on overlaps) and, per plotted sample, the reprojection and polar
+plots into the Hydra output dir; see lara.analysis.attention_study and docs/attention.md.
+"""
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+
+@hydra.main(config_path="../conf", config_name="attention", version_base="1.3")
+def main(cfg: DictConfig):
+    from hydra.core.hydra_config import HydraConfig
+
+    from lara.analysis.attention_study import attention_study
+
+    out_dir = HydraConfig.get().runtime.output_dir
+    record = attention_study(
+        cfg.ckpt_path,
+        out_dir,
+        split=cfg.split,
+        num_samples=cfg.num_samples,
+        num_plot_samples=cfg.num_plot_samples,
+        latent=cfg.latent,
+        head=cfg.head,
+        bin_deg=cfg.bin_deg,
+        batch_size=cfg.batch_size,
+        device=cfg.device,
+        data=cfg.get("data"),
+        grid=cfg.get("grid"),
+        data_updates=OmegaConf.to_container(cfg.data_updates, resolve=True),
+        progress=cfg.progress,
+    )
+    mse = record["mse_on_overlaps"]
+    print(f"MSE on overlaps ({record['input_emb']}, {record['num_samples']} {cfg.split} samples): "
+          f"{'undefined (no overlapping cameras)' if mse is None else f'{mse:.4f}'}; "
+          f"paper (nuScenes): rays 0.0068, cam_idx_fourier 0.0896")
+    print(f"written to {record['output_dir']}")
+
+
+if __name__ == "__main__":
+    main()
