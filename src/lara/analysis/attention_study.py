@@ -36,6 +36,7 @@ from lara.analysis.attention import (
     peak_normalised,
     polar_figure,
 )
+from lara.embeddings.input import INPUT_EMBEDDINGS
 from lara.model.lara import LaRa
 from lara.training.build import build_datamodule, build_module
 from lara.training.run import checkpoint_config, load_checkpoint, load_weights
@@ -65,6 +66,17 @@ def trained_cameras(ckpt_path, ckpt: dict) -> tuple[str, ...] | None:
     except Exception:  # the training data is not reachable from this machine
         cameras = cfg.data.get("cameras")
         return None if cameras is None else tuple(cameras)
+
+
+def input_embedding_name(run_cfg, choices: dict) -> str:
+    """The training run's input_emb choice (e.g. rays, cam_idx_fourier), or one read off its config."""
+    if choices.get("input_emb"):
+        return str(choices["input_emb"])
+    emb = run_cfg.input_emb
+    if emb.get("parts"):
+        return "_".join(emb.parts)
+    target = str(emb._target_).rsplit(".", 1)[-1]
+    return next((name for name, cls in INPUT_EMBEDDINGS.items() if cls.__name__ == target), target)
 
 
 def load_attention_model(ckpt_path, *, data=None, grid=None, data_updates=None):
@@ -212,7 +224,7 @@ def attention_study(
         log.warning("no two cameras of this rig see a common azimuth: the MSE on overlaps is undefined")
     record = {
         "checkpoint": str(ckpt_path),
-        "input_emb": choices.get("input_emb"),  # the training run's choice, e.g. rays
+        "input_emb": input_embedding_name(run_cfg, choices),  # e.g. rays, cam_idx_fourier
         "split": split,
         "num_samples": seen,
         "cameras": cameras,

@@ -1,0 +1,311 @@
+"""The attention study: directional intensity, MSE on overlaps, polar plots, the geometry-free
+check, src/attention.py and notebooks/attention_study.ipynb on tiny checkpoints."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import nbformat
+import numpy as np
+import pytest
+import torch
+from conftest import REPO, compose
+from nbclient import NotebookClient
+
+from lara.analysis.attention import (
+    azimuth_bins,
+    column_azimuths,
+    directional_intensity,
+    draw_polar,
+    neighbour_pairs,
+    overlap_mse,
+    peak_normalised,
+    wrap_angle,
+)
+from lara.analysis.attention_study import attention_study
+from lara.data.batch import NUSCENES_CAMERAS
+from lara.data.simscenes.rig import rig_cameras, rig_specs
+from lara.geometry import BevGrid, camera_rotation, ray_directions, rigid_transform
+from lara.training.build import build_model
+
+STRIDE = 8
+
+
+def nuscenes_rig(image_hw=(56, 120)):
+    intrinsics, cam_to_ego = rig_cameras(rig_specs("nuscenes"), image_hw)
+    feat_hw = (math.ceil(image_hw[0] / STRIDE), math.ceil(image_hw[1] / STRIDE))
+    return intrinsics, cam_to_ego, feat_hw
+
+
+def token_azimuths(intrinsics, cam_to_ego, feat_hw):
+    """Azimuth of every token's own ray: [C*h*w]."""
+    d = ray_directions(torch.tensor(intrinsics)[None], torch.tensor(cam_to_ego)[None], *feat_hw, STRIDE)[0]
+    return torch.atan2(d[..., 1], d[..., 0]).reshape(-1).numpy()
+
+
+def direction_attention(azimuths, heads=3, latents=4, kappa=2.0):
+    """A softmax attention [H, N, tokens] that depends on nothing but each token's ray azimuth."""
+    homes = np.linspace(0.0, 2.0 * math.pi, heads * latents, endpoint=False).reshape(heads, latents, 1)
+    a = np.exp(kappa * np.cos(azimuths - homes))
+    return a / a.sum(-1, keepdims=True)
+
+
+# ----------------------------------------------------------------------------- the metric
+
+
+def test_neighbouring_cameras_of_the_nuscenes_rig_are_the_six_around_the_car():
+    intrinsics, cam_to_ego, feat_hw = nuscenes_rig()
+    bins = azimuth_bins(column_azimuths(intrinsics, cam_to_ego, feat_hw, STRIDE))
+    pairs = {frozenset((NUSCENES_CAMERAS[a], NUSCENES_CAMERAS[b])) for a, b in neighbour_pairs(bins)}
+    ring = ["CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_FRONT_LEFT"]
+    assert pairs == {frozenset((ring[i], ring[(i + 1) % 6])) for i in range(6)}
+    # REFERENCE.md: neighbouring views overlap by only 5-11 degrees (1-degree bins, +-2 at the ends).
+    for a, b in neighbour_pairs(bins):
+        assert 3 <= np.sum(bins.covered[a] & bins.covered[b]) <= 13
+
+
+@pytest.mark.parametrize("image_hw", [(56, 120), (224, 480)])
+def test_mse_on_overlaps_is_zero_for_an_attention_of_the_ray_direction_only(image_hw):
+    intrinsics, cam_to_ego, feat_hw = nuscenes_rig(image_hw)
+    attention = direction_attention(token_azimuths(intrinsics, cam_to_ego, feat_hw))
+    bins = azimuth_bins(column_azimuths(intrinsics, cam_to_ego, feat_hw, STRIDE))
+    intensity = peak_normalised(directional_intensity(attention, 6, feat_hw))
+    mse = overlap_mse(intensity, bins, neighbour_pairs(bins))
+    assert mse.shape == (3, 4, 6)  # heads, latents, pairs
+    # Only the interpolation between column centres is left: far below the paper's rays (0.0068).
+    assert mse.mean() < 1e-5
+
+
+def test_mse_on_overlaps_is_positive_for_an_attention_that_depends_on_the_camera():
+    intrinsics, cam_to_ego, feat_hw = nuscenes_rig()
+    attention = direction_attention(token_azimuths(intrinsics, cam_to_ego, feat_hw))
+    h, w = feat_hw
+    per_camera = np.repeat(1.0 + 0.5 * np.arange(6), h * w)  # camera k weighs 1 + k / 2
+    attention = attention * per_camera
+    attention /= attention.sum(-1, keepdims=True)
+    bins = azimuth_bins(column_azimuths(intrinsics, cam_to_ego, feat_hw, STRIDE))
+    mse = overlap_mse(peak_normalised(directional_intensity(attention, 6, feat_hw)), bins, neighbour_pairs(bins))
+    assert mse.mean(axis=(0, 1)).min() > 1e-3 and mse.mean() > 1e-2  # every pair, averaged over heads and latents
+
+
+def test_a_rig_without_overlaps_has_no_mse():
+    intrinsics, cam_to_ego, feat_hw = nuscenes_rig()
+    keep = [NUSCENES_CAMERAS.index(c) for c in ("CAM_FRONT", "CAM_BACK")]
+    bins = azimuth_bins(column_azimuths(intrinsics[keep], cam_to_ego[keep], feat_hw, STRIDE))
+    assert neighbour_pairs(bins) == []
+    with pytest.raises(ValueError, match="no two cameras see a common azimuth"):
+        overlap_mse(np.ones((2, feat_hw[1])), bins, [])
+
+
+# ----------------------------------------------------------------------------- polar projection
+
+
+def test_an_attention_peaking_at_one_column_lands_at_that_columns_azimuth():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    image_hw, feat_hw = (32, 64), (4, 8)
+    fx, cx, cy = 40.0, 31.5, 15.5
+    k = np.array([[fx, 0.0, cx], [0.0, fx, cy], [0.0, 0.0, 1.0]])
+    yaws = (90.0, -150.0)  # left, and back-right across the +-180 degree line
+    intrinsics = np.stack([k, k])
+    cam_to_ego = np.stack([rigid_transform(camera_rotation(y), (0.0, 0.0, 1.5)) for y in yaws])
+    cam, col = 1, 2
+    attention = np.full((2, *feat_hw), 1e-3)
+    attention[cam, :, col] = 1.0  # every row of one column
+    attention = attention.reshape(-1) / attention.sum()
+
+    # By hand: column col's centre is pixel 8 col + 3.5; right of the principal point is clockwise.
+    expected = wrap_angle(math.radians(yaws[cam]) - math.atan((STRIDE * col + 3.5 - cx) / fx))
+    col_az = column_azimuths(intrinsics, cam_to_ego, feat_hw, STRIDE)
+    assert col_az[cam, col] == pytest.approx(float(expected), abs=1e-9)
+    intensity = peak_normalised(directional_intensity(attention, 2, feat_hw))
+    assert np.unravel_index(intensity.argmax(), intensity.shape) == (cam, col)
+    bins = azimuth_bins(col_az, bin_deg=1.0)
+    peak_bin = bins.centres[bins.resample(intensity)[cam].argmax()]
+    assert abs(wrap_angle(peak_bin - expected)) <= math.radians(0.5)
+    # The polar plot draws the peak at that azimuth (front up, counter-clockwise = left).
+    fig, ax = plt.subplots(subplot_kw={"projection": "polar"})
+    draw_polar(ax, intensity, col_az, ["CAM_A", "CAM_B"])
+    theta, r = ax.lines[cam].get_data()
+    assert abs(wrap_angle(theta[np.argmax(r)] - expected)) < 1e-9 and r.max() == 1.0
+    assert ax.get_theta_offset() == pytest.approx(math.pi / 2) and ax.get_theta_direction() == 1
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- geometry-free check
+
+
+def tiny_model(*overrides):
+    cfg = compose(["experiment=tiny", *overrides])
+    model = build_model(cfg, num_cameras=6, grid=BevGrid.from_config(cfg.grid), num_outputs=1,
+                        image_size=cfg.data.image_size)
+    return model.eval()
+
+
+def wrong_calibration(intrinsics, cam_to_ego, seed=0):
+    """Every camera turned by tens of degrees, moved by a metre, and its focal length halved."""
+    rng = np.random.default_rng(seed)
+    wrong_k, wrong_e = intrinsics.copy(), cam_to_ego.copy()
+    for c in range(len(intrinsics)):
+        wrong_e[c] = rigid_transform(camera_rotation(*rng.uniform(-40, 40, 3)) @ cam_to_ego[c, :3, :3],
+                                     cam_to_ego[c, :3, 3] + rng.uniform(-1, 1, 3))
+        wrong_k[c, :2, :2] *= 0.5
+    return wrong_k, wrong_e
+
+
+@pytest.mark.parametrize(
+    "overrides, geometry_free",
+    [
+        (["input_emb=fourier", "azimuth_bias.kappa=0"], True),
+        (["input_emb=fourier", "azimuth_bias.kappa=16"], False),  # the bias carries ray azimuths
+        (["input_emb=rays", "azimuth_bias.kappa=0"], False),  # the embedding does
+    ],
+    ids=["fourier_no_bias", "fourier_bias", "rays_no_bias"],
+)
+def test_only_the_embeddings_carry_calibration(overrides, geometry_free):
+    torch.manual_seed(0)
+    model = tiny_model(*overrides)
+    intrinsics, cam_to_ego = rig_cameras(rig_specs("nuscenes"), (32, 64))
+    wrong_k, wrong_e = wrong_calibration(intrinsics, cam_to_ego)
+    images = torch.randn(2, 6, 3, 32, 64)
+
+    def run(k, e):
+        with torch.no_grad():
+            k = torch.tensor(k, dtype=torch.float32).expand(2, -1, -1, -1)
+            e = torch.tensor(e, dtype=torch.float32).expand(2, -1, -1, -1)
+            return model(images, k, e)
+
+    right, wrong = run(intrinsics, cam_to_ego), run(wrong_k, wrong_e)
+    if geometry_free:
+        assert torch.equal(right, wrong)
+    else:
+        assert (right - wrong).abs().max() > 1e-4
+
+
+# ----------------------------------------------------------------------------- entry point
+
+
+def train_tiny(out_dir, input_emb):
+    """A tiny checkpoint written by the training code itself (lara.training.run.train)."""
+    from lara.training.run import train
+
+    cfg = compose(["experiment=tiny", f"input_emb={input_emb}", "run_test=false", "trainer.max_steps=2",
+                   "data.num_train=4", "data.num_val=2"])
+    out_dir.mkdir(parents=True)
+    cwd = os.getcwd()
+    os.chdir(out_dir)  # outside Hydra, the run writes into the working directory
+    try:
+        assert train(cfg)["status"] == "ok"
+    finally:
+        os.chdir(cwd)
+    return out_dir / "checkpoints" / "last.ckpt"
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoints(tmp_path_factory):
+    root = tmp_path_factory.mktemp("attention_ckpts")
+    return {emb: train_tiny(root / emb, emb) for emb in ("rays", "cam_idx_fourier")}
+
+
+def test_cli_writes_the_json_and_the_plots(tiny_checkpoints, tmp_path):
+    out = tmp_path / "study"
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "src" / "attention.py"), f"ckpt_path={tiny_checkpoints['rays']}",
+         "num_plot_samples=1", "latent=7", f"hydra.run.dir={out}"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=600,
+        env={**os.environ, "PYTHONPATH": str(REPO / "src")},
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "MSE on overlaps (rays, 2 val samples)" in proc.stdout
+    record = json.loads((out / "attention.json").read_text())
+    assert record["input_emb"] == "rays" and record["num_samples"] == 2 and record["latent"] == 7
+    assert len(record["mse_on_overlaps_per_pair"]) == 6  # the six neighbouring pairs of the rig
+    assert 0.0 <= record["mse_on_overlaps"] <= 1.0
+    assert record["mse_on_overlaps"] == pytest.approx(np.mean(list(record["mse_on_overlaps_per_pair"].values())))
+    assert record["paper_mse_on_overlaps_nuscenes"] == {"cam_idx_fourier": 0.0896, "rays": 0.0068}
+    names = {p.name for p in (out / "sample0").iterdir()}
+    assert names == {"reprojection.png", "polar.png", "polar_heads.png", "polar_latents.png"}
+    assert not (out / "sample1").exists()
+
+
+def test_the_study_matches_the_metric_on_the_model_attention(tiny_checkpoints, tmp_path):
+    """attention.json's number is the metric of lara.analysis.attention on the model's own attention."""
+    from lara.analysis.attention_study import load_attention_model
+
+    record = attention_study(tiny_checkpoints["cam_idx_fourier"], tmp_path, num_samples=1, num_plot_samples=0,
+                             progress=False)
+    _, _, _, dm, model = load_attention_model(tiny_checkpoints["cam_idx_fourier"])
+    sample = dm.dataset("val")[0]
+    with torch.no_grad():
+        _, att = model(sample["images"][None], sample["intrinsics"][None], sample["cam_to_ego"][None],
+                       return_attention=True)
+    col_az = column_azimuths(sample["intrinsics"], sample["cam_to_ego"], att["feat_hw"], STRIDE)
+    bins = azimuth_bins(col_az)
+    intensity = peak_normalised(directional_intensity(att["input"][0], 6, att["feat_hw"]))
+    expected = overlap_mse(intensity, bins, neighbour_pairs(bins)).mean()
+    assert record["mse_on_overlaps"] == pytest.approx(float(expected), rel=1e-6)
+    assert record["input_emb"] == "cam_idx_fourier" and record["plots"] == []
+
+
+# ----------------------------------------------------------------------------- bad input
+
+
+def test_bad_checkpoints_are_named(tmp_path):
+    text = tmp_path / "notes.ckpt"
+    text.write_text("not a checkpoint")
+    with pytest.raises(ValueError, match="ckpt_path: .*notes.ckpt is not a readable checkpoint"):
+        attention_study(text, tmp_path / "a")
+    other = tmp_path / "other.ckpt"
+    torch.save({"state_dict": {"model.fc.weight": torch.zeros(2, 2)}, "lara_config": {"seed": 0}}, other)
+    with pytest.raises(ValueError, match="ckpt_path: .*other.ckpt has no LaRa input cross-attention"):
+        attention_study(other, tmp_path / "b")
+    with pytest.raises(FileNotFoundError, match="ckpt_path: no checkpoint file"):
+        attention_study(tmp_path / "missing.ckpt", tmp_path / "c")
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"latent": 8}, r"latent=8 is out of range: the model has latents.N=8 \(valid latent: 0..7\)"),
+        ({"head": 1}, r"head=1 is out of range: the model has latents.cross_heads=1 \(valid head: 0..0\)"),
+        ({"head": -1}, r"head=-1 is out of range"),
+        ({"split": "validation"}, "split must be train, val or test, got 'validation'"),
+        ({"data_updates": {"cameras": ["CAM_FRONT", "CAM_BACK"]}},
+         r"data.cameras: the split has cameras \['CAM_FRONT', 'CAM_BACK'\] but the model was trained on .*"
+         r"missing \['CAM_FRONT_LEFT', 'CAM_FRONT_RIGHT', 'CAM_BACK_LEFT', 'CAM_BACK_RIGHT'\]"),
+        ({"data_updates": {"rig": "five_camera"}}, r"data.cameras: .* \(missing \['CAM_BACK'\]\)"),
+    ],
+    ids=["latent", "head", "negative_head", "split", "cameras", "rig"],
+)
+def test_bad_study_arguments_are_named(tiny_checkpoints, tmp_path, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        attention_study(tiny_checkpoints["rays"], tmp_path, progress=False, **kwargs)
+
+
+# ----------------------------------------------------------------------------- notebook
+
+
+@pytest.mark.slow
+def test_notebook_executes_on_two_tiny_checkpoints(tiny_checkpoints, tmp_path, monkeypatch):
+    notebook = nbformat.read(REPO / "notebooks" / "attention_study.ipynb", as_version=4)
+    paths = [str(tiny_checkpoints[e]) for e in ("rays", "cam_idx_fourier")]
+    monkeypatch.setenv("LARA_ATTENTION_CKPTS", os.pathsep.join(paths))
+    monkeypatch.setenv("LARA_ATTENTION_OUT", str(tmp_path / "studies"))
+    monkeypatch.setenv("LARA_ATTENTION_NUM_SAMPLES", "2")
+    monkeypatch.setenv("PYTHONPATH", str(REPO / "src"))
+    NotebookClient(notebook, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    text = "".join(o.get("text", "") + str(o.get("data", {}).get("text/markdown", ""))
+                   for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs)
+    assert "| rays |" in text and "| cam_idx_fourier |" in text and "0.0068" in text and "0.0896" in text
+    images = sum("image/png" in o.get("data", {}) for cell in notebook.cells if cell.cell_type == "code"
+                 for o in cell.outputs)
+    assert images >= 3  # reprojections, single polar plots, per-head polar plots: side by side
+    for label in ("rays", "cam_idx_fourier"):
+        assert json.loads((tmp_path / "studies" / label / "attention.json").read_text())["num_samples"] == 2
