@@ -205,28 +205,31 @@ def draw_polar(ax, intensity: np.ndarray, col_az: np.ndarray, cameras: Sequence[
 
 def polar_figure(panels: Sequence[tuple[str, np.ndarray]], col_az: np.ndarray, cameras: Sequence[str],
                  ncols: int | None = None, panel_size: float = 2.2, title: str | None = None):
-    """A grid of polar plots, one per (title, normalised intensity [C, w]); a matplotlib Figure."""
-    import matplotlib
+    """A grid of polar plots, one per (title, normalised intensity [C, w]); a matplotlib Figure.
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    Built without pyplot, so it neither needs nor changes a backend (scripts save it, notebooks
+    display it).
+    """
+    from matplotlib.figure import Figure
 
     n = len(panels)
     if n == 0:
         raise ValueError("polar_figure: no panels to draw")
     ncols = ncols or min(n, 8)
     nrows = math.ceil(n / ncols)
-    fig, axes = plt.subplots(nrows, ncols, subplot_kw={"projection": "polar"},
-                             figsize=(panel_size * ncols, panel_size * nrows + 0.5), squeeze=False)
+    fig = Figure(figsize=(panel_size * ncols, panel_size * nrows + 0.5))
+    axes = fig.subplots(nrows, ncols, subplot_kw={"projection": "polar"}, squeeze=False)
     for ax, (name, intensity) in zip(axes.flat, panels):
         draw_polar(ax, intensity, col_az, cameras, name)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
     handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=7, frameon=False)
+    legend_cols = max(1, min(len(labels), int(panel_size * ncols / 1.8)))  # about 1.8 inch per entry
+    fig.legend(handles, labels, loc="lower center", ncol=legend_cols, fontsize=7, frameon=False)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0.06, 1, 0.97 if title else 1))
+    legend_rows = math.ceil(len(labels) / legend_cols)
+    fig.tight_layout(rect=(0, 0.04 * legend_rows + 0.02, 1, 0.97 if title else 1))
     return fig
 
 

@@ -79,6 +79,12 @@ def input_embedding_name(run_cfg, choices: dict) -> str:
     return next((name for name, cls in INPUT_EMBEDDINGS.items() if cls.__name__ == target), target)
 
 
+def checkpoint_input_embedding(ckpt_path) -> str:
+    """The input embedding a checkpoint was trained with (its name in conf/input_emb/)."""
+    ckpt_path, ckpt = load_checkpoint(ckpt_path, weights_only=True)
+    return input_embedding_name(checkpoint_config(ckpt_path, ckpt), dict(ckpt.get("lara_choices") or {}))
+
+
 def load_attention_model(ckpt_path, *, data=None, grid=None, data_updates=None):
     """(checkpoint path, run config, group choices, datamodule, LaRa in eval mode) for the study.
 
@@ -111,17 +117,14 @@ def load_attention_model(ckpt_path, *, data=None, grid=None, data_updates=None):
 
 
 def save_figure(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def sample_plots(out_dir: Path, attention: torch.Tensor, images: torch.Tensor, col_az: np.ndarray,
                  cameras, feat_hw, latent: int, head: int) -> dict[str, Path]:
     """The four PNGs of one sample. attention [H, N, C*h*w], images [C, 3, H, W], col_az [C, w]."""
-    import matplotlib.pyplot as plt
+    from matplotlib.image import imsave
 
     out_dir.mkdir(parents=True, exist_ok=True)
     c = len(cameras)
@@ -132,7 +135,7 @@ def sample_plots(out_dir: Path, attention: torch.Tensor, images: torch.Tensor, c
     scale = max(1, -(-960 // overlay.shape[1]))  # small CPU images: enlarge to about 960 px wide
     overlay = overlay.repeat(scale, axis=0).repeat(scale, axis=1)
     files["reprojection"] = out_dir / "reprojection.png"
-    plt.imsave(files["reprojection"], overlay)
+    imsave(files["reprojection"], overlay)
     panels = [
         (f"latent {latent}, head {head}", peak_normalised(raw[head, latent])),
         (f"latent {latent}, mean of {heads} heads", peak_normalised(raw[:, latent].mean(0))),
