@@ -9,8 +9,7 @@ def main(cfg: DictConfig):
     from lara.training.run import train
 
     record = train(cfg)
-    best = (record.get("best") or {}).get("val/iou")
-    return best  # Hydra sweepers read the return value
+    return record.metric("best.val/iou")  # Hydra sweepers read the return value
 
 
 if __name__ == "__main__":

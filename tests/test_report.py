@@ -8,18 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from lara.analysis.report import (
-    NON_FACTOR_KEYS,
-    PAPER_IOU,
-    is_numeric,
-    load_runs,
-    parse_overrides,
-    summarise,
-    swept_keys,
-    to_markdown,
-    to_mermaid,
-    write_report,
-)
+from lara.analysis.paper import PAPER_IOU
+from lara.analysis.report import is_numeric, summarise, to_markdown, to_mermaid, write_report
+from lara.analysis.runs import load_runs, parse_overrides, swept_keys
+from lara.training.record import is_result_neutral
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -73,7 +65,7 @@ def test_keys_kept_out_of_dir_names_are_not_factors(tmp_path):
     from omegaconf import OmegaConf
 
     train_cfg = OmegaConf.load(REPO / "conf" / "train.yaml")
-    assert set(train_cfg.hydra.job.config.override_dirname.exclude_keys) <= set(NON_FACTOR_KEYS)
+    assert all(is_result_neutral(k) for k in train_cfg.hydra.job.config.override_dirname.exclude_keys)
     # One point re-run with another logger and resume_finished=false: still one factor.
     write_run(tmp_path, ["input_emb=rays", "seed=0", "logger=csv"], 0.3)
     write_run(tmp_path, ["input_emb=petr", "seed=0", "logger=none", "resume_finished=false"], 0.2)

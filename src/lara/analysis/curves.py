@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lara.analysis.report import load_runs, swept_keys
+from lara.analysis.runs import load_runs, setting_of, swept_keys
 
 CURVE_METRICS = ("val/iou", "val/prob_gap")
 
@@ -60,8 +60,7 @@ def step_matched(root, metric: str = "val/iou") -> tuple[int, dict[tuple, list[f
     keys = swept_keys(runs)
     values: dict[tuple, list[float]] = defaultdict(list)
     for run, curve in zip(runs, curves):
-        setting = tuple((k, run.overrides.get(k, "")) for k in keys)
-        values[setting].append(max(v for s, v in curve.items() if s <= step))
+        values[setting_of(run, keys)].append(max(v for s, v in curve.items() if s <= step))
     return step, dict(values)
 
 

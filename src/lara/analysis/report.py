@@ -1,8 +1,8 @@
 """Sweep -> table and plot: read every run's `metrics.json` under a multirun dir, average over seeds.
 
-A sweep point is identified by its Hydra overrides (`metrics.json["overrides"]`). The keys that
-vary between runs, other than the seed, are the swept keys; the runs sharing their values form
-one row (mean ± sample std over seeds). Only `status == "ok"` runs enter the mean; failed runs
+Runs are read as records (lara.analysis.runs, lara.training.record): the keys that vary between
+runs, other than the seed, are the swept keys; the runs sharing their values form one row
+(mean ± sample std over seeds). Only `status == "ok"` runs enter the mean; failed runs
 and points that never wrote a result are counted so a broken sweep is visible, not hidden.
 
 IoUs are stored as fractions and reported in percent, like the paper. The paper's nuScenes
@@ -13,74 +13,25 @@ the same column as its paper-scale original.
 from __future__ import annotations
 
 import csv
-import json
 import math
-import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
+from lara.analysis.curves import plot_curves, step_matched
+from lara.analysis.paper import PAPER_FINDINGS, PAPER_IOU
+from lara.analysis.runs import (
+    Run,
+    format_pm,
+    is_number,
+    load_runs,
+    mean_std,
+    setting_label,
+    setting_of,
+    setting_sort_key,
+    swept_keys,
+)
 
-SEED_KEY = "seed"
 DEFAULT_METRIC = "best.val/iou"
-# Not ablation factors: the overrides that conf/train.yaml keeps out of a point's dir name
-# (hydra.job.config.override_dirname.exclude_keys; a test keeps the two lists in step): the
-# sweep selector, logger, launcher, resume switch... A sweep re-run with another logger is
-# still one sweep.
-NON_FACTOR_KEYS = ("sweep", "launcher", "hydra.sweep.dir", "data.dataroot", "logger", "logger.mode",
-                   "trainer.enable_progress_bar", "hydra.launcher.partition", "resume_finished")
-
-# Paper numbers, nuScenes val, vehicle IoU % (REFERENCE.md: Table 1, Table 2, supplementary PETR).
-PAPER_IOU: dict[tuple[str, str], float] = {
-    # Table 1 (LaRa rows); the experiment bundles set grid, visibility and the paper recipe.
-    ("experiment", "paper_setting2_vis0"): 35.4,
-    ("experiment", "paper_setting1_vis40"): 41.4,
-    ("experiment", "paper_setting2_vis40"): 38.9,
-    # Its CPU twin sweeps only the visibility rule (token >= 1: vis > 0 %, >= 2: vis > 40 %);
-    # the Setting 2 numbers are the closest paper counterpart.
-    ("data.min_visibility", "1"): 35.4,
-    ("data.min_visibility", "2"): 38.9,
-    # Table 2 left: input geometry embedding (Setting 2, vis > 0); PETR from the supplementary.
-    ("input_emb", "rays"): 35.4,
-    ("input_emb", "rays_cam_idx_fourier"): 34.4,
-    ("input_emb", "cam_idx_fourier"): 32.3,
-    ("input_emb", "fourier"): 30.5,
-    ("input_emb", "petr"): 34.8,
-    # Table 2 right: BEV query embedding.
-    ("query", "coords_radial"): 35.4,
-    ("query", "coords"): 35.1,
-    ("query", "fourier"): 30.6,
-    ("query", "learned"): 21.8,
-}
-# Fig. 3 gives curves, not numbers: the report states the paper's finding instead.
-PAPER_FINDINGS: dict[str, str] = {
-    "latents.N": "paper Fig. 3 (nuScenes): IoU rises with N from 64 to 512",
-    "latents.M": "paper Fig. 3 (nuScenes): no clear trend in M",
-    "latents.L": "paper Fig. 3 (nuScenes): no clear trend in L",
-}
-
-
-@dataclass
-class Run:
-    """One sweep point's result as written by training (or a point that never wrote one)."""
-
-    path: Path
-    status: str  # ok | failed | running | skipped | missing (no metrics.json at all)
-    overrides: dict[str, str]
-    metrics: dict = field(default_factory=dict)
-
-    @property
-    def error(self) -> str | None:
-        return self.metrics.get("error")
-
-
-def setting_label(setting: tuple[tuple[str, str], ...]) -> str:
-    """(("input_emb", "rays"),) -> "rays"; several keys -> "k1=v1, k2=v2"."""
-    if not setting:
-        return "all runs"
-    if len(setting) == 1:
-        return setting[0][1]
-    return ", ".join(f"{k}={v}" for k, v in setting)
 
 
 @dataclass
@@ -112,12 +63,12 @@ class Row:
 
     @property
     def mean(self) -> float:
-        return statistics.fmean(self.values) if self.values else math.nan
+        return mean_std(self.values)[0]
 
     @property
     def std(self) -> float:
         # Sample std over seeds; undefined for a single run (shown as no error bar).
-        return statistics.stdev(self.values) if len(self.values) > 1 else math.nan
+        return mean_std(self.values)[1]
 
 
 @dataclass
@@ -136,80 +87,8 @@ class Summary:
         return " / ".join(self.keys) or "setting"
 
 
-def parse_overrides(overrides: list[str]) -> dict[str, str]:
-    """["latents.N=64", "+x=1"] -> {"latents.N": "64", "x": "1"} (Hydra's +/++ prefixes dropped)."""
-    out = {}
-    for item in overrides:
-        if "=" not in item:
-            raise ValueError(f"override {item!r} is not of the form key=value")
-        key, value = item.split("=", 1)
-        out[key.lstrip("+~")] = value
-    return out
-
-
-def load_runs(root: str | Path) -> list[Run]:
-    """Every run under `root`: dirs with a metrics.json, and Hydra job dirs that lack one."""
-    root = Path(root)
-    if not root.is_dir():
-        raise FileNotFoundError(f"multirun dir {root} does not exist")
-    runs = []
-    for metrics_path in sorted(root.rglob("metrics.json")):
-        try:
-            metrics = json.loads(metrics_path.read_text())
-        except json.JSONDecodeError as err:
-            raise ValueError(f"{metrics_path}: not valid JSON ({err})") from err
-        if "status" not in metrics or "overrides" not in metrics:
-            raise ValueError(f"{metrics_path}: missing 'status' or 'overrides' (keys: {sorted(metrics)})")
-        runs.append(Run(metrics_path.parent, metrics["status"], parse_overrides(metrics["overrides"]), metrics))
-    # A job killed before writing anything (OOM, SLURM timeout) still left its .hydra dir.
-    done = {r.path for r in runs}
-    for overrides_path in sorted(root.rglob(".hydra/overrides.yaml")):
-        job_dir = overrides_path.parent.parent
-        if job_dir not in done:
-            overrides = yaml.safe_load(overrides_path.read_text()) or []
-            runs.append(Run(job_dir, "missing", parse_overrides(overrides)))
-    return runs
-
-
-def swept_keys(runs: list[Run]) -> list[str]:
-    """Override keys whose value differs between runs, seed excluded, in first-seen order."""
-    keys: list[str] = []
-    for run in runs:
-        keys += [k for k in run.overrides if k not in keys]
-    keys = [k for k in keys if k != SEED_KEY and k not in NON_FACTOR_KEYS]
-    return [k for k in keys if len({r.overrides.get(k) for r in runs}) > 1]
-
-
-def metric_value(metrics: dict, metric: str) -> float | None:
-    """'best.val/iou' -> metrics['best']['val/iou'] (None when that section or key is absent)."""
-    section, _, name = metric.partition(".")
-    value = (metrics.get(section) or {}).get(name)
-    return None if value is None else float(value)
-
-
-def is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
-def setting_sort_key(setting: tuple[tuple[str, str], ...]):
-    # Numbers ascending; named choices in the paper's table order, then alphabetically.
-    key = []
-    for k, v in setting:
-        if is_number(v):
-            key.append((0, float(v), ""))
-        else:
-            paper_order = [val for (pk, val) in PAPER_IOU if pk == k]
-            rank = paper_order.index(v) if v in paper_order else len(paper_order)
-            key.append((1, rank, v))
-    return key
-
-
 def sweep_name(runs: list[Run], root: Path) -> str:
-    names = {r.metrics.get("sweep_name") for r in runs if r.metrics.get("sweep_name")}
+    names = {r.record.sweep_name for r in runs if r.record and r.record.sweep_name}
     return names.pop() if len(names) == 1 else root.name
 
 
@@ -221,20 +100,20 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
     secondary = metric.rsplit("/", 1)[0] + "/iou_vis40" if metric.endswith("/iou") else None
     groups: dict[tuple, list[Run]] = {}
     for run in runs:
-        setting = tuple((k, run.overrides.get(k, "")) for k in keys)
+        setting = setting_of(run, keys)
         groups.setdefault(setting, []).append(run)
     rows = []
     for setting in sorted(groups, key=setting_sort_key):
         members = groups[setting]
         ok = [r for r in members if r.status == "ok"]
         values, extra = [], []
-        steps = [int(r.metrics["global_step"]) for r in ok if r.metrics.get("global_step") is not None]
+        steps = [int(r.record.global_step) for r in ok if r.record.global_step is not None]
         for r in ok:
-            v = metric_value(r.metrics, metric)
+            v = r.record.metric(metric)
             if v is None:
                 raise ValueError(f"{r.path / 'metrics.json'}: status ok but no {metric!r}")
             values.append(100.0 * v)
-            s = metric_value(r.metrics, secondary) if secondary else None
+            s = r.record.metric(secondary) if secondary else None
             if s is not None:
                 extra.append(100.0 * s)
         paper = PAPER_IOU.get(setting[0]) if len(setting) == 1 else None
@@ -258,13 +137,6 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
         missing=[r for r in runs if r.status not in ("ok", "failed")],
         num_runs=len(runs),
     )
-
-
-def format_pm(values: list[float]) -> str:
-    if not values:
-        return "—"
-    mean = statistics.fmean(values)
-    return f"{mean:.1f} ± {statistics.stdev(values):.1f}" if len(values) > 1 else f"{mean:.1f}"
 
 
 def to_markdown(summary: Summary) -> str:
@@ -360,12 +232,9 @@ def write_csv(summary: Summary, path: str | Path) -> Path:
         writer = csv.writer(f)
         writer.writerow(columns)
         for row in summary.rows:
-            sec = row.secondary
             writer.writerow([
                 *([v for _, v in row.setting] or [row.label]),
-                _fmt(row.mean), _fmt(row.std),
-                _fmt(statistics.fmean(sec) if sec else math.nan),
-                _fmt(statistics.stdev(sec) if len(sec) > 1 else math.nan),
+                _fmt(row.mean), _fmt(row.std), *(_fmt(x) for x in mean_std(row.secondary)),
                 row.n_ok, min(row.steps, default=""), max(row.steps, default=""), row.n_failed, row.n_missing,
                 "" if row.paper is None else row.paper,
             ])
@@ -434,8 +303,6 @@ def write_report(root: str | Path, out_dir: str | Path | None = None, metric: st
     out = Path(out_dir) if out_dir is not None else root
     out.mkdir(parents=True, exist_ok=True)
     markdown = out / "report.md"
-    from lara.analysis.curves import plot_curves, step_matched  # need the runs' metrics.csv (logger=csv)
-
     chart = to_mermaid(summary)
     text = to_markdown(summary) + (f"\n{chart}" if chart else "")
     stopped_apart = len({s for row in summary.rows for s in row.steps}) > 1

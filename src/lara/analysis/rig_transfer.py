@@ -26,13 +26,12 @@ import contextlib
 import json
 import logging
 import math
-import os
-import statistics
 import traceback
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from lara.analysis.report import SEED_KEY, Run, format_pm, load_runs, setting_label, setting_sort_key, swept_keys
+from lara.analysis.runs import SEED_KEY, Run, format_pm, load_runs, mean_std, setting_label, setting_sort_key, swept_keys
+from lara.atomic import write_json
 from lara.embeddings.input import CameraCountError
 
 CONDITION_KEYS = ("about", "data", "drop_cameras", "extrinsic_noise_deg")
@@ -82,16 +81,10 @@ def run_checkpoint(run: Run, which: str) -> Path:
     key = {"best": "checkpoint_best", "last": "checkpoint_last"}.get(which)
     if key is None:
         raise ValueError(f"checkpoint must be best or last, got {which!r}")
-    path = run.metrics.get(key)
+    path = getattr(run.record, key)
     if not path:
         raise FileNotFoundError(f"{run.path / 'metrics.json'} names no {key}")
     return Path(path)
-
-
-def _write_json(path: Path, data) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str))
-    os.replace(tmp, path)
 
 
 def evaluate_all(
@@ -146,7 +139,7 @@ def _evaluate_one(run, cond, results, results_path, *, sweep_dir, trainer_cfg, s
 
     ckpt = run_checkpoint(run, checkpoint)
     key = f"{run.path.relative_to(sweep_dir)}::{cond.name}"
-    entry = {"run": str(run.path), "overrides": run.overrides, "seed": (run.metrics.get("hparams") or {}).get("seed"),
+    entry = {"run": str(run.path), "overrides": run.overrides, "seed": run.record.seed,
              "condition": cond.spec(), "checkpoint": str(ckpt), "split": split, "noise_seed": noise_seed}
     done = results.get(key)
     if done and done["status"] in ("ok", "n/a") and all(done.get(k) == v for k, v in entry.items()):
@@ -169,7 +162,7 @@ def _evaluate_one(run, cond, results, results_path, *, sweep_dir, trainer_cfg, s
     except Exception as err:  # recorded, and the other evaluations go on
         entry.update(status="failed", reason=f"{type(err).__name__}: {err}", traceback=traceback.format_exc())
     results[key] = entry
-    _write_json(results_path, results)
+    write_json(results_path, results)
 
 
 # ----------------------------------------------------------------------------- table
@@ -182,11 +175,8 @@ class Cell:
     notes: list[str]  # n/a reasons and failures
 
     def text(self, values: list[float], signed: bool = False) -> str:
-        if values and signed:
-            mean = statistics.fmean(values)
-            return f"{mean:+.1f} ± {statistics.stdev(values):.1f}" if len(values) > 1 else f"{mean:+.1f}"
         if values:
-            return format_pm(values)
+            return format_pm(values, signed=signed)
         if self.notes:
             return "n/a" if all(n.startswith("n/a") for n in self.notes) else "failed"
         return "—"
@@ -274,10 +264,7 @@ def write_csv(results: dict, conditions: list[Condition], path: Path) -> Path:
 
 
 def _mean_std(values: list[float]) -> tuple[str, str]:
-    if not values:
-        return "", ""
-    std = statistics.stdev(values) if len(values) > 1 else math.nan
-    return f"{statistics.fmean(values):.3f}", "" if math.isnan(std) else f"{std:.3f}"
+    return tuple("" if math.isnan(x) else f"{x:.3f}" for x in mean_std(values))
 
 
 def plot(results: dict, conditions: list[Condition], path: Path, title: str, split: str) -> Path:
@@ -297,8 +284,9 @@ def plot(results: dict, conditions: list[Condition], path: Path, title: str, spl
             v = cells[(s, c.name)].values
             if v:
                 xs.append(j - 0.4 + width * (i + 0.5))
-                means.append(statistics.fmean(v))
-                stds.append(statistics.stdev(v) if len(v) > 1 else 0.0)
+                mean, std = mean_std(v)
+                means.append(mean)
+                stds.append(0.0 if math.isnan(std) else std)
         ax.bar(xs, means, width, yerr=stds, capsize=2, label=c.name)
         top = max([top] + [m + e for m, e in zip(means, stds)])
     ax.set_ylim(0, 1.35 * top)  # headroom: the legend sits above the bars

@@ -7,11 +7,7 @@ normally so the sweep goes on; a single run re-raises.
 
 from __future__ import annotations
 
-import copy
-import json
 import logging
-import math
-import os
 import shutil
 import time
 import traceback
@@ -25,19 +21,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from lara.training.build import build_datamodule, build_logger, build_module, trainer_kwargs
 from lara.training.callbacks import BevExampleImages
+from lara.training.record import CHOICE_GROUPS, HPARAM_KEYS, EvalRecord, RunRecord, clean_metrics, config_changes, result_config
 
 log = logging.getLogger(__name__)
-
-HPARAM_KEYS = (
-    "latents.N", "latents.M", "latents.L", "seed", "azimuth_bias.kappa", "latents.init_std",
-    "decoder.residual", "data.min_visibility",
-)
-# Config keys that cannot change a run's result: a finished sweep point whose recorded config
-# differs from the current one only in these is still finished.
-RESULT_NEUTRAL_KEYS = (
-    "name", "sweep_name", "logger", "trainer.enable_progress_bar", "data.cache_dir", "data.dataroot",
-    "data.render_processes", "data.num_workers", "resume_finished", "max_minutes", "callbacks",
-)
 
 
 # ----------------------------------------------------------------------------- hydra context
@@ -57,55 +43,6 @@ def hydra_context() -> tuple[Path, dict, list[str], bool]:
 
 def select(cfg, key):
     return OmegaConf.select(cfg, key, default=None)
-
-
-def write_json(path: Path, record: dict) -> None:
-    """Atomic write: a crash never leaves a half-written metrics.json."""
-    if rank_zero_only.rank != 0:
-        return
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(record, indent=2, default=str))
-    os.replace(tmp, path)
-
-
-def read_json(path: Path) -> dict | None:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
-
-
-def result_config(cfg: DictConfig) -> dict:
-    """The run's resolved config as flat dotted keys, without RESULT_NEUTRAL_KEYS."""
-    cfg = copy.deepcopy(cfg)
-    OmegaConf.set_struct(cfg, False)
-    for key in RESULT_NEUTRAL_KEYS:  # dropped before resolving: some (cache_dir) need Hydra's runtime
-        parent, _, leaf = key.rpartition(".")
-        node = OmegaConf.select(cfg, parent) if parent else cfg
-        if isinstance(node, DictConfig) and leaf in node:
-            node.pop(leaf)
-    flat = {}
-
-    def walk(prefix: str, value) -> None:
-        if isinstance(value, dict):
-            for k, v in value.items():
-                walk(f"{prefix}.{k}" if prefix else str(k), v)
-        else:
-            flat[prefix] = value
-
-    walk("", OmegaConf.to_container(cfg, resolve=True))
-    return json.loads(json.dumps(flat, default=str))  # as metrics.json will hold it
-
-
-def config_changes(recorded: dict, current: dict) -> list[str]:
-    """'key: old -> new' for every key whose value differs between two result_config()s."""
-    changes = []
-    for key in sorted(set(recorded) | set(current)):
-        old = repr(recorded[key]) if key in recorded else "(unset)"
-        new = repr(current[key]) if key in current else "(unset)"
-        if old != new:
-            changes.append(f"{key}: {old} -> {new}")
-    return changes
 
 
 def check_checkpoint(path) -> Path:
@@ -140,7 +77,7 @@ def set_aside_old_checkpoints(output_dir: Path, cfg: DictConfig) -> None:
     old = output_dir / "checkpoints"
     if cfg.ckpt_path or not old.is_dir() or not any(old.iterdir()):
         return
-    if rank_zero_only.rank != 0:  # as write_json: only global rank 0 touches the run dir
+    if rank_zero_only.rank != 0:  # as RunRecord.write: only global rank 0 touches the run dir
         return
     aside = output_dir / "checkpoints.previous"
     if aside.exists():
@@ -149,64 +86,54 @@ def set_aside_old_checkpoints(output_dir: Path, cfg: DictConfig) -> None:
     log.warning("moved the checkpoints of this point's previous run to %s", aside)
 
 
-def train(cfg: DictConfig) -> dict:
+def train(cfg: DictConfig) -> RunRecord:
     output_dir, choices, overrides, multirun = hydra_context()
     output_dir.mkdir(parents=True, exist_ok=True)
     metrics_path = output_dir / "metrics.json"
-    previous = read_json(metrics_path)
+    previous = RunRecord.read_if_any(metrics_path)
     config = result_config(cfg)
-    if multirun and cfg.resume_finished and previous and previous.get("status") == "ok":
-        recorded = previous.get("config")
-        if recorded is None:  # written before metrics.json recorded the config
+    if multirun and cfg.resume_finished and previous and previous.status == "ok":
+        if previous.config is None:  # written before metrics.json recorded the config
             log.warning("skipping %s: it already finished, but its config was not recorded so it cannot be "
                         "checked against this one; resume_finished=false reruns it", output_dir)
             return previous
-        changes = config_changes(recorded, config)
+        changes = config_changes(previous.config, config)
         if not changes:
             log.info("skipping %s: it already finished (status ok); resume_finished=false reruns it", output_dir)
             return previous
         log.warning("re-running %s: its finished result was made with another config (%s)",
                     output_dir, "; ".join(changes[:5]) + (f"; and {len(changes) - 5} more" if len(changes) > 5 else ""))
 
-    record = {
-        "status": "running",
-        "error": None,
-        "overrides": overrides,
-        "sweep_name": cfg.sweep_name,
-        "choices": {k: choices.get(k) for k in ("data", "grid", "encoder", "input_emb", "query", "experiment", "trainer")},
-        "hparams": {k: select(cfg, k) for k in HPARAM_KEYS},
-        "config": config,  # what resume compares before skipping a finished point
-        "best": None,
-        "final": None,
-        "test": None,
-        "num_params": None,
-        "train_samples_per_s": None,
-        "wall_time_s": None,
-        "global_step": 0,
-        "epochs": 0,
-        "output_dir": str(output_dir.resolve()),
-    }
-    write_json(metrics_path, record)
+    record = RunRecord(
+        status="running",
+        overrides=overrides,
+        sweep_name=cfg.sweep_name,
+        choices={k: choices.get(k) for k in CHOICE_GROUPS},
+        hparams={k: select(cfg, k) for k in HPARAM_KEYS},
+        config=config,
+        output_dir=str(output_dir.resolve()),
+    )
+    record.write(metrics_path)
     set_aside_old_checkpoints(output_dir, cfg)
     start = time.time()
     try:
-        record.update(_fit(cfg, output_dir, choices, record))
-        record["status"] = "ok"
+        _fit(cfg, output_dir, choices, record)
+        record.status = "ok"
     except BaseException as e:  # noqa: BLE001 - recorded, then re-raised or returned
-        record["status"] = "failed"
-        record["error"] = f"{type(e).__name__}: {e}\n{traceback.format_exc()}"
-        record["wall_time_s"] = time.time() - start
-        write_json(metrics_path, record)
+        record.status = "failed"
+        record.error = f"{type(e).__name__}: {e}\n{traceback.format_exc()}"
+        record.wall_time_s = time.time() - start
+        record.write(metrics_path)
         log.error("run failed: %s (recorded in %s)", e, metrics_path)
         if multirun and isinstance(e, Exception):
             return record
         raise
     finally:
         _finish_wandb()
-    record["wall_time_s"] = time.time() - start
-    write_json(metrics_path, record)
+    record.wall_time_s = time.time() - start
+    record.write(metrics_path)
     if rank_zero_only.rank == 0:
-        print_summary(record, title=f"{cfg.name}: {output_dir}")
+        print_summary(record.to_dict(), title=f"{cfg.name}: {output_dir}")
     return record
 
 
@@ -232,7 +159,8 @@ def checkpoint_callbacks(ckpt_dir: Path) -> tuple[ModelCheckpoint, ModelCheckpoi
     return best, latest
 
 
-def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: dict) -> dict:
+def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord) -> None:
+    """Train, validate the end state, test the best checkpoint: fills in `record`."""
     L.seed_everything(int(cfg.seed), workers=True)
     torch.set_float32_matmul_precision(cfg.matmul_precision)
     ckpt_path = check_checkpoint(cfg.ckpt_path) if cfg.ckpt_path else None
@@ -242,7 +170,7 @@ def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: dict) -> dict
     module = build_module(cfg, dm)
     module.run_config = OmegaConf.to_container(cfg, resolve=True)
     module.run_choices = choices
-    record["num_params"] = sum(p.numel() for p in module.model.parameters())
+    record.num_params = sum(p.numel() for p in module.model.parameters())
 
     ckpt_dir = output_dir / "checkpoints"
     checkpoint, latest = checkpoint_callbacks(ckpt_dir)
@@ -263,27 +191,18 @@ def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: dict) -> dict
     if not trainer.fast_dev_run and (not module.history or module.history[-1]["step"] != trainer.global_step):
         trainer.validate(module, datamodule=dm, verbose=False)
 
-    out = {
-        "global_step": int(trainer.global_step),
-        "epochs": int(trainer.current_epoch),
-        "train_samples_per_s": trainer.global_step * dm.batch_size * trainer.world_size / max(fit_time, 1e-9),
-        "fit_time_s": fit_time,
-        "final": _clean(module.history[-1]) if module.history else None,
-        "best": _clean(module.best_val()),
-        "checkpoint_best": checkpoint.best_model_path or None,
-        "checkpoint_last": str(last_path) if last_path.is_file() else None,
-    }
+    record.global_step = int(trainer.global_step)
+    record.epochs = int(trainer.current_epoch)
+    record.train_samples_per_s = trainer.global_step * dm.batch_size * trainer.world_size / max(fit_time, 1e-9)
+    record.fit_time_s = fit_time
+    record.final = clean_metrics(module.history[-1]) if module.history else None
+    record.best = clean_metrics(module.best_val())
+    record.checkpoint_best = checkpoint.best_model_path or None
+    record.checkpoint_last = str(last_path) if last_path.is_file() else None
     if cfg.run_test and not trainer.fast_dev_run:
         best = checkpoint.best_model_path or None
         trainer.test(module, datamodule=dm, ckpt_path=best, verbose=False, weights_only=False)
-        out["test"] = _clean(module.last_test)
-    return out
-
-
-def _clean(d: dict | None) -> dict | None:
-    if d is None:
-        return None
-    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
+        record.test = clean_metrics(module.last_test)
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -374,20 +293,19 @@ def evaluate(cfg: DictConfig) -> dict:
         output_dir=output_dir,
     )
     ckpt_path = Path(str(cfg.ckpt_path)).expanduser()
-    record = {
-        "status": "ok",
-        "checkpoint": str(ckpt_path),
-        "split": cfg.split,
-        "overrides": overrides,
-        "drop_cameras": drop,
-        "extrinsic_noise_deg": noise,
-        cfg.split: _clean(values),
-        "wall_time_s": time.time() - start,
-        "output_dir": str(output_dir.resolve()),
-    }
-    write_json(output_dir / "metrics.json", record)
+    record = EvalRecord(
+        checkpoint=str(ckpt_path),
+        split=cfg.split,
+        values=values,
+        overrides=overrides,
+        drop_cameras=drop,
+        extrinsic_noise_deg=noise,
+        wall_time_s=time.time() - start,
+        output_dir=str(output_dir.resolve()),
+    )
+    record.write(output_dir / "metrics.json")
     print_summary({"status": "ok", cfg.split: values}, title=f"eval {ckpt_path.name} on {cfg.split}")
-    return record
+    return record.to_dict()
 
 
 # ----------------------------------------------------------------------------- summary

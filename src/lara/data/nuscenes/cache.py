@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from lara.atomic import atomic_write
+from lara.atomic import write_json as atomic_json
 from lara.data.batch import NUSCENES_CAMERAS
 from lara.data.nuscenes.labels import DrivableSource, box_labels, label_frame, vehicle_planes
 from lara.data.nuscenes.schema import NuScenesTables
@@ -85,23 +87,8 @@ def header_mismatch(found: dict, wanted: dict) -> list[str]:
 # ----------------------------------------------------------------------------- atomic files
 
 
-def _atomic_write(path: Path, write) -> None:
-    """Write through `write(fh)` into a temporary file, fsync, then rename onto `path`."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def write_json(path: Path, obj) -> None:
-    _atomic_write(path, lambda fh: fh.write(json.dumps(obj, separators=(",", ":")).encode()))
+    atomic_json(path, obj, indent=None, separators=(",", ":"))
     if read_json(path) != obj:
         raise OSError(f"verification failed: {path} does not read back as written")
 
@@ -141,7 +128,7 @@ def read_labels(path: Path, grid_shape: tuple[int, int], tasks) -> dict:
 
 
 def write_labels(path: Path, arrays: dict, grid_shape, tasks) -> None:
-    _atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
+    atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
     back = read_labels(path, grid_shape, tasks)
     expected = {"vehicle": np.unpackbits(arrays["vehicle"], axis=-1, count=grid_shape[1]), "visibility": arrays["visibility"]}
     if "drivable" in arrays:

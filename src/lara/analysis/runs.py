@@ -1,0 +1,124 @@
+"""The runs of a sweep as training recorded them, grouped into settings; mean ± std over seeds.
+
+A sweep point is identified by its Hydra overrides (`RunRecord.overrides`). The keys that vary
+between runs, other than the seed and the result-neutral keys, are the swept keys; the runs
+sharing their values form one setting.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from lara.analysis.paper import PAPER_IOU
+from lara.training.record import RunRecord, is_result_neutral
+
+SEED_KEY = "seed"
+
+
+@dataclass
+class Run:
+    """One sweep point: its record as written by training, or none (a point that never wrote one)."""
+
+    path: Path
+    status: str  # a RunRecord status, or missing (no metrics.json at all)
+    overrides: dict[str, str]
+    record: RunRecord | None = None
+
+    @property
+    def error(self) -> str | None:
+        return self.record.error if self.record else None
+
+
+def parse_overrides(overrides: list[str]) -> dict[str, str]:
+    """["latents.N=64", "+x=1"] -> {"latents.N": "64", "x": "1"} (Hydra's +/++ prefixes dropped)."""
+    out = {}
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} is not of the form key=value")
+        key, value = item.split("=", 1)
+        out[key.lstrip("+~")] = value
+    return out
+
+
+def load_runs(root: str | Path) -> list[Run]:
+    """Every run under `root`: dirs with a metrics.json, and Hydra job dirs that lack one."""
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"multirun dir {root} does not exist")
+    runs = []
+    for metrics_path in sorted(root.rglob("metrics.json")):
+        record = RunRecord.read(metrics_path)
+        runs.append(Run(metrics_path.parent, record.status, parse_overrides(record.overrides), record))
+    # A job killed before writing anything (OOM, SLURM timeout) still left its .hydra dir.
+    done = {r.path for r in runs}
+    for overrides_path in sorted(root.rglob(".hydra/overrides.yaml")):
+        job_dir = overrides_path.parent.parent
+        if job_dir not in done:
+            overrides = yaml.safe_load(overrides_path.read_text()) or []
+            runs.append(Run(job_dir, "missing", parse_overrides(overrides)))
+    return runs
+
+
+def swept_keys(runs: list[Run]) -> list[str]:
+    """Override keys whose value differs between runs, seed and result-neutral keys excluded, in first-seen order."""
+    keys: list[str] = []
+    for run in runs:
+        keys += [k for k in run.overrides if k not in keys]
+    keys = [k for k in keys if k != SEED_KEY and not is_result_neutral(k)]
+    return [k for k in keys if len({r.overrides.get(k) for r in runs}) > 1]
+
+
+def setting_of(run: Run, keys: list[str]) -> tuple[tuple[str, str], ...]:
+    """((key, value), ...) of a run for the swept keys: the runs of one setting differ only in seed."""
+    return tuple((k, run.overrides.get(k, "")) for k in keys)
+
+
+def setting_label(setting: tuple[tuple[str, str], ...]) -> str:
+    """(("input_emb", "rays"),) -> "rays"; several keys -> "k1=v1, k2=v2"."""
+    if not setting:
+        return "all runs"
+    if len(setting) == 1:
+        return setting[0][1]
+    return ", ".join(f"{k}={v}" for k, v in setting)
+
+
+def is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def setting_sort_key(setting: tuple[tuple[str, str], ...]):
+    # Numbers ascending; named choices in the paper's table order, then alphabetically.
+    key = []
+    for k, v in setting:
+        if is_number(v):
+            key.append((0, float(v), ""))
+        else:
+            paper_order = [val for (pk, val) in PAPER_IOU if pk == k]
+            rank = paper_order.index(v) if v in paper_order else len(paper_order)
+            key.append((1, rank, v))
+    return key
+
+
+def mean_std(values: list[float]) -> tuple[float, float]:
+    """Mean and sample std over seeds (std NaN for one value, both NaN for none)."""
+    if not values:
+        return math.nan, math.nan
+    return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else math.nan
+
+
+def format_pm(values: list[float], signed: bool = False) -> str:
+    """'34.1 ± 1.2' (mean ± sample std), '34.1' for one value, '—' for none."""
+    if not values:
+        return "—"
+    mean, std = mean_std(values)
+    text = f"{mean:+.1f}" if signed else f"{mean:.1f}"
+    return f"{text} ± {std:.1f}" if len(values) > 1 else text

@@ -1,0 +1,222 @@
+"""The record of a run: what training writes to `metrics.json` and every reader reads back.
+
+One RunRecord per training run (src/train.py), one EvalRecord per evaluation (src/eval.py).
+Both are written atomically by global rank zero only. RunRecord.read() also reads the records
+of older versions (missing keys are None) and keeps keys it does not know, so a record written
+by a newer version survives a read-and-write by this one.
+
+Status of a run: running (started, or killed before it ended), ok (trained its full schedule),
+capped (stopped early by `max_minutes`), failed (with the error).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+from lightning.pytorch.utilities import rank_zero_only
+from omegaconf import DictConfig, OmegaConf
+
+from lara.atomic import write_json
+
+STATUSES = ("running", "ok", "capped", "failed")
+# Statuses of a run that trained to its end (capped: to its time limit) and has results.
+FINISHED = ("ok", "capped")
+
+# Config (and override) keys that cannot change a run's result. They are not part of the config
+# that decides whether a finished sweep point is still finished (result_config), and not ablation
+# factors of a sweep report (lara.analysis.runs.swept_keys). A key also covers its sub-keys
+# (`logger` covers `logger.mode`). conf/train.yaml's override_dirname.exclude_keys is a subset
+# (a test keeps it so): the keys kept out of a point's dir name.
+RESULT_NEUTRAL_KEYS = (
+    "name", "sweep_name", "sweep", "launcher", "hydra", "logger", "trainer.enable_progress_bar",
+    "data.cache_dir", "data.dataroot", "data.render_processes", "data.num_workers",
+    "resume_finished", "existing_run", "max_minutes", "callbacks",
+)
+HPARAM_KEYS = (
+    "latents.N", "latents.M", "latents.L", "seed", "azimuth_bias.kappa", "latents.init_std",
+    "decoder.residual", "data.min_visibility",
+)
+CHOICE_GROUPS = ("data", "grid", "encoder", "input_emb", "query", "experiment", "trainer")
+
+
+def is_result_neutral(key: str) -> bool:
+    """True for a key of RESULT_NEUTRAL_KEYS or one below it ("logger.mode")."""
+    return any(key == k or key.startswith(k + ".") for k in RESULT_NEUTRAL_KEYS)
+
+
+def result_config(cfg: DictConfig) -> dict:
+    """The run's resolved config as flat dotted keys, without the result-neutral ones."""
+    cfg = copy.deepcopy(cfg)
+    OmegaConf.set_struct(cfg, False)
+    for key in RESULT_NEUTRAL_KEYS:  # dropped before resolving: some (cache_dir) need Hydra's runtime
+        parent, _, leaf = key.rpartition(".")
+        node = OmegaConf.select(cfg, parent) if parent else cfg
+        if isinstance(node, DictConfig) and leaf in node:
+            node.pop(leaf)
+    flat = {}
+
+    def walk(prefix: str, value) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), v)
+        else:
+            flat[prefix] = value
+
+    walk("", OmegaConf.to_container(cfg, resolve=True))
+    return json.loads(json.dumps(flat, default=str))  # as metrics.json will hold it
+
+
+def config_changes(recorded: dict, current: dict) -> list[str]:
+    """'key: old -> new' for every result-relevant key whose value differs between two result_config()s.
+
+    Result-neutral keys are ignored on both sides, so a record made when the neutral list was
+    shorter still compares equal.
+    """
+    changes = []
+    for key in sorted(set(recorded) | set(current)):
+        if is_result_neutral(key):
+            continue
+        old = repr(recorded[key]) if key in recorded else "(unset)"
+        new = repr(current[key]) if key in current else "(unset)"
+        if old != new:
+            changes.append(f"{key}: {old} -> {new}")
+    return changes
+
+
+def clean_metrics(d: dict | None) -> dict | None:
+    """NaN (no positives in a band) -> None, so metrics.json stays valid JSON."""
+    if d is None:
+        return None
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
+
+
+def _write(path: Path, data: dict) -> None:
+    if rank_zero_only.rank == 0:  # DDP: only global rank 0 touches the run dir
+        write_json(path, data)
+
+
+def _read(path: Path, required: tuple[str, ...]) -> dict:
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not valid JSON ({err})") from err
+    if not isinstance(data, dict) or any(k not in data for k in required):
+        keys = sorted(data) if isinstance(data, dict) else type(data).__name__
+        raise ValueError(f"{path}: missing {' or '.join(repr(k) for k in required)} (keys: {keys})")
+    return data
+
+
+@dataclass
+class RunRecord:
+    """metrics.json of a training run. Fields are in the file's key order; all but status are optional."""
+
+    status: str = "running"
+    error: str | None = None
+    overrides: list[str] = field(default_factory=list)  # Hydra task overrides: identify a sweep point
+    sweep_name: str | None = None
+    choices: dict | None = None  # config group choices (input_emb, query, ...)
+    hparams: dict | None = None  # HPARAM_KEYS
+    config: dict | None = None  # result_config(): what resume compares before skipping a finished point
+    best: dict | None = None  # validation metrics at the best val/iou ("val/iou", "epoch", "step", ...)
+    final: dict | None = None  # validation metrics of the end state
+    test: dict | None = None  # test metrics of the best checkpoint
+    num_params: int | None = None
+    train_samples_per_s: float | None = None
+    wall_time_s: float | None = None
+    global_step: int | None = 0
+    epochs: int | None = 0
+    output_dir: str | None = None
+    fit_time_s: float | None = None
+    checkpoint_best: str | None = None
+    checkpoint_last: str | None = None
+    stopped_by: str | None = None  # "max_minutes" when the wall-clock cap ended training (status capped)
+    previous_run: str | None = None  # where this dir's previous run was set aside (existing_run=rerun)
+    extra: dict = field(default_factory=dict)  # keys this version does not know, kept as read
+
+    @property
+    def finished(self) -> bool:
+        return self.status in FINISHED
+
+    @property
+    def seed(self):
+        return (self.hparams or {}).get("seed")
+
+    def metric(self, key: str) -> float | None:
+        """'best.val/iou' -> the value in the best section (None when the section or key is absent)."""
+        section, _, name = key.partition(".")
+        values = getattr(self, section, None) if section in _FIELDS else self.extra.get(section)
+        value = (values or {}).get(name) if isinstance(values, dict) else None
+        return None if value is None else float(value)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        extra = d.pop("extra")
+        return {**d, **{k: v for k, v in extra.items() if k not in d}}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> RunRecord:
+        known = {k: v for k, v in data.items() if k in _FIELDS}
+        return cls(**known, extra={k: v for k, v in data.items() if k not in _FIELDS})
+
+    def write(self, path: Path) -> None:
+        _write(path, self.to_dict())
+
+    @classmethod
+    def read(cls, path: Path) -> RunRecord:
+        """A metrics.json written by training; ValueError naming the file when it is not one."""
+        return cls.from_dict(_read(path, ("status", "overrides")))
+
+    @classmethod
+    def read_if_any(cls, path: Path) -> RunRecord | None:
+        """The record in `path`, or None when there is none (or it cannot be read: a crash mid-write)."""
+        try:
+            return cls.read(path)
+        except (OSError, ValueError):
+            return None
+
+
+_FIELDS = {f.name for f in fields(RunRecord)} - {"extra"}
+
+
+@dataclass
+class EvalRecord:
+    """metrics.json of src/eval.py: the split's metrics sit under the split's name ("test": {...})."""
+
+    checkpoint: str
+    split: str
+    values: dict | None
+    status: str = "ok"
+    overrides: list[str] = field(default_factory=list)
+    drop_cameras: list[str] = field(default_factory=list)
+    extrinsic_noise_deg: float = 0.0
+    wall_time_s: float | None = None
+    output_dir: str | None = None
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {
+            "status": self.status, "checkpoint": self.checkpoint, "split": self.split, "overrides": self.overrides,
+            "drop_cameras": self.drop_cameras, "extrinsic_noise_deg": self.extrinsic_noise_deg,
+            self.split: clean_metrics(self.values), "wall_time_s": self.wall_time_s, "output_dir": self.output_dir,
+            **self.extra,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> EvalRecord:
+        data = dict(data)
+        split = data.pop("split")
+        known = {f.name for f in fields(cls)} - {"extra", "values", "split"}
+        kwargs = {k: data.pop(k) for k in list(data) if k in known}
+        return cls(split=split, values=data.pop(split, None), **kwargs, extra=data)
+
+    def write(self, path: Path) -> None:
+        _write(path, self.to_dict())
+
+    @classmethod
+    def read(cls, path: Path) -> EvalRecord:
+        return cls.from_dict(_read(path, ("checkpoint", "split")))

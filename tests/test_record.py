@@ -1,0 +1,67 @@
+"""The run record: metrics.json written and read through one dataclass, old files still read."""
+
+import json
+
+import pytest
+
+from lara.atomic import read_json, write_json
+from lara.training.record import RESULT_NEUTRAL_KEYS, EvalRecord, RunRecord, config_changes, is_result_neutral
+
+# The keys of metrics.json before the record had a dataclass: every one is still written.
+OLD_KEYS = ("status", "error", "overrides", "sweep_name", "choices", "hparams", "config", "best", "final", "test",
+            "num_params", "train_samples_per_s", "wall_time_s", "global_step", "epochs", "output_dir", "fit_time_s",
+            "checkpoint_best", "checkpoint_last")
+
+
+def test_record_round_trips_and_keeps_the_old_keys_in_order(tmp_path):
+    rec = RunRecord(status="ok", overrides=["seed=1"], hparams={"seed": 1}, best={"val/iou": 0.25, "step": 4})
+    rec.write(tmp_path / "metrics.json")
+    data = json.loads((tmp_path / "metrics.json").read_text())
+    assert tuple(data)[: len(OLD_KEYS)] == OLD_KEYS
+    back = RunRecord.read(tmp_path / "metrics.json")
+    assert back == rec and back.metric("best.val/iou") == 0.25 and back.seed == 1 and back.finished
+    assert back.metric("test.test/iou") is None
+
+
+def test_an_old_record_is_read_and_unknown_keys_survive(tmp_path):
+    path = tmp_path / "metrics.json"
+    path.write_text(json.dumps({"status": "ok", "overrides": [], "best": {"val/iou": 0.1}, "total_batch": 8}))
+    rec = RunRecord.read(path)
+    assert rec.config is None and rec.checkpoint_last is None and rec.extra == {"total_batch": 8}
+    rec.write(path)
+    assert json.loads(path.read_text())["total_batch"] == 8
+
+
+def test_a_file_that_is_not_a_record_is_named(tmp_path):
+    path = tmp_path / "metrics.json"
+    path.write_text("{")
+    with pytest.raises(ValueError, match="metrics.json: not valid JSON"):
+        RunRecord.read(path)
+    assert RunRecord.read_if_any(path) is None
+    path.write_text(json.dumps({"status": "ok"}))
+    with pytest.raises(ValueError, match="missing 'status' or 'overrides'"):
+        RunRecord.read(path)
+
+
+def test_eval_record_puts_the_metrics_under_the_split(tmp_path):
+    rec = EvalRecord(checkpoint="a.ckpt", split="val", values={"val/iou": float("nan")}, drop_cameras=["CAM_BACK"])
+    rec.write(tmp_path / "m.json")
+    data = json.loads((tmp_path / "m.json").read_text())
+    assert data["val"] == {"val/iou": None} and data["drop_cameras"] == ["CAM_BACK"]
+    assert EvalRecord.read(tmp_path / "m.json").values == {"val/iou": None}
+
+
+def test_result_neutral_keys_cover_their_sub_keys_and_never_count_as_changes():
+    assert is_result_neutral("logger.mode") and is_result_neutral("hydra.launcher.partition")
+    assert not is_result_neutral("latents.N") and not is_result_neutral("loggerx")
+    assert "max_minutes" in RESULT_NEUTRAL_KEYS and "existing_run" in RESULT_NEUTRAL_KEYS
+    # A record made when a neutral key was still recorded compares equal.
+    assert config_changes({"seed": 0, "logger.kind": "csv"}, {"seed": 0}) == []
+    assert config_changes({"seed": 0}, {"seed": 1}) == ["seed: 0 -> 1"]
+
+
+def test_atomic_json_leaves_no_temporary_file(tmp_path):
+    write_json(tmp_path / "a.json", {"x": tmp_path})
+    assert read_json(tmp_path / "a.json") == {"x": str(tmp_path)}
+    assert [p.name for p in tmp_path.iterdir()] == ["a.json"]
+    assert read_json(tmp_path / "missing.json") is None
