@@ -13,11 +13,11 @@ import torch
 from lightning.pytorch.trainer.states import TrainerFn
 
 from conftest import compose
-from lara.analysis import rig_transfer
-from lara.analysis.rig_transfer import Condition, parse_conditions
 from lara.data.batch import NUSCENES_CAMERAS
+from lara.evaluation import checkpoint as eval_checkpoint
+from lara.evaluation import rig_transfer
+from lara.evaluation.rig import Condition, PerturbedRig, kept_camera_indices, parse_conditions
 from lara.training.build import build_datamodule
-from lara.training.perturb import PerturbedRig, kept_camera_indices
 from test_training import run_cli
 
 
@@ -157,8 +157,6 @@ def test_rig_transfer_table_over_a_sweep(tiny_sweep):
 
 
 def test_rig_transfer_resumes_and_re_evaluates_a_changed_condition(tiny_sweep, tmp_path, monkeypatch):
-    from lara.training import run as run_module
-
     calls = []
 
     def fake_evaluate(ckpt, **kwargs):
@@ -167,7 +165,7 @@ def test_rig_transfer_resumes_and_re_evaluates_a_changed_condition(tiny_sweep, t
             raise RuntimeError("boom")
         return {"test/iou": 0.5}
 
-    monkeypatch.setattr(run_module, "evaluate_checkpoint", fake_evaluate)
+    monkeypatch.setattr(rig_transfer, "evaluate_checkpoint", fake_evaluate)
     trainer_cfg = compose(["experiment=tiny"]).trainer
 
     def evaluate(noise):
@@ -193,20 +191,18 @@ def test_rig_transfer_resumes_and_re_evaluates_a_changed_condition(tiny_sweep, t
 
 
 def test_evaluate_checkpoint_changes_only_the_named_data_keys(tiny_sweep, monkeypatch):
-    from lara.training import run as run_module
-
     ckpt = run_record(tiny_sweep, "rays")["checkpoint_best"]
     seen = {}
-    real = run_module.build_datamodule
+    real = eval_checkpoint.build_datamodule
 
     def spy(cfg):
         seen.update(rig=cfg.data.rig, image_size=list(cfg.data.image_size))
         return real(cfg)
 
-    monkeypatch.setattr(run_module, "build_datamodule", spy)
+    monkeypatch.setattr(eval_checkpoint, "build_datamodule", spy)
     trainer_cfg = compose(["experiment=tiny"]).trainer
-    values = run_module.evaluate_checkpoint(ckpt, trainer_cfg=trainer_cfg, data_updates={"rig": "raised"}, quiet=True)
+    values = eval_checkpoint.evaluate_checkpoint(ckpt, trainer_cfg=trainer_cfg, data_updates={"rig": "raised"}, quiet=True)
     assert seen == {"rig": "raised", "image_size": [32, 64]}  # the run's own image size is kept
     assert 0.0 <= values["test/iou"] <= 1.0 and np.isfinite(values["test/iou"])
     with pytest.raises(ValueError, match="'rigg'.*not in the checkpoint's data config"):
-        run_module.evaluate_checkpoint(ckpt, trainer_cfg=trainer_cfg, data_updates={"rigg": "raised"}, quiet=True)
+        eval_checkpoint.evaluate_checkpoint(ckpt, trainer_cfg=trainer_cfg, data_updates={"rigg": "raised"}, quiet=True)

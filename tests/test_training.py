@@ -172,7 +172,7 @@ def test_last_checkpoint_follows_the_run_after_the_best_one(tmp_path):
     """val/iou falls after the first epoch: best stays at epoch 0, last.ckpt must still move on."""
     import lightning as L
 
-    from lara.training.run import checkpoint_callbacks
+    from lara.training.checkpoints import checkpoint_callbacks
 
     class Falling(L.LightningModule):
         def __init__(self):

@@ -50,12 +50,18 @@ class BevDataModule(L.LightningDataModule):
         self.num_workers = int(num_workers)
         self.pin_memory = bool(pin_memory)
         self.datasets: dict[str, Dataset] = {}
-        # Optional Dataset -> Dataset applied to every split as it is made (eval.py's rig changes).
-        self.wrap_dataset: Callable[[Dataset], Dataset] | None = None
+        self._wrap: Callable[[Dataset], Dataset] | None = None
 
     @property
     def num_cameras(self) -> int:
         return len(self.cameras)
+
+    def wrap_datasets(self, wrap: Callable[[Dataset], Dataset]) -> None:
+        """Make every split through `wrap` (Dataset -> Dataset): evaluation's rig changes
+        (lara.evaluation.rig). Call it before any split is made."""
+        if self.datasets:
+            raise RuntimeError(f"wrap_datasets() after the splits {sorted(self.datasets)} were made")
+        self._wrap = wrap
 
     def make_dataset(self, split: str) -> Dataset:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -63,7 +69,7 @@ class BevDataModule(L.LightningDataModule):
     def dataset(self, split: str) -> Dataset:
         if split not in self.datasets:
             ds = self.make_dataset(split)
-            self.datasets[split] = ds if self.wrap_dataset is None else self.wrap_dataset(ds)
+            self.datasets[split] = ds if self._wrap is None else self._wrap(ds)
         return self.datasets[split]
 
     def splits_in_use(self) -> tuple[str, ...]:

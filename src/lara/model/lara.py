@@ -158,6 +158,12 @@ class LaRa(nn.Module):
         # Once faded to 0 the bias is all zeros: the same attention as without it.
         return (self.azimuth_kappa * self.azimuth_bias_scale) * (self.latent_home @ directions.transpose(-1, -2))
 
+    def accept_num_cameras(self, num_cameras: int | None) -> None:
+        """The camera count forward() accepts from now on (None: any), e.g. a rig with a camera
+        removed at evaluation. The input embedding keeps its own rule: a camera-index embedding
+        still refuses a camera count it was not built for."""
+        self.num_cameras = num_cameras
+
     # ------------------------------------------------------------------ forward
 
     def _check_inputs(self, images, intrinsics, cam_to_ego) -> None:

@@ -1,6 +1,12 @@
-"""Rig changes at evaluation time: drop cameras, perturb the calibration the model is given."""
+"""Rig changes at evaluation time: drop cameras, perturb the calibration the model is given.
+
+A Condition names one change (rig_transfer.yaml's `conditions`); PerturbedRig applies the
+camera part of it to a dataset.
+"""
 
 from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
@@ -54,3 +60,46 @@ class PerturbedRig(Dataset):
                 c2e[c, :3, :3] = torch.as_tensor(delta, dtype=c2e.dtype) @ c2e[c, :3, :3]
             sample["cam_to_ego"] = c2e
         return sample
+
+
+CONDITION_KEYS = ("about", "data", "drop_cameras", "extrinsic_noise_deg")
+
+
+@dataclass(frozen=True)
+class Condition:
+    name: str
+    about: str = ""
+    data: dict = field(default_factory=dict)
+    drop_cameras: tuple[str, ...] = ()
+    extrinsic_noise_deg: float = 0.0
+
+    def spec(self) -> dict:
+        """What results.json records, to tell a finished evaluation from a changed condition."""
+        d = asdict(self)
+        d["drop_cameras"] = list(self.drop_cameras)
+        return d
+
+
+def parse_conditions(conditions: dict) -> list[Condition]:
+    """{name: {data, drop_cameras, extrinsic_noise_deg, about}} -> [Condition], in the given order."""
+    if not conditions:
+        raise ValueError("conditions is empty: name at least one (see conf/rig_transfer.yaml)")
+    out = []
+    for name, spec in conditions.items():
+        spec = dict(spec or {})
+        unknown = sorted(set(spec) - set(CONDITION_KEYS))
+        if unknown:
+            raise ValueError(f"conditions.{name}: unknown key(s) {unknown}; a condition has {list(CONDITION_KEYS)}")
+        noise = float(spec.get("extrinsic_noise_deg", 0.0))
+        if noise < 0:
+            raise ValueError(f"conditions.{name}.extrinsic_noise_deg must be >= 0, got {noise}")
+        out.append(
+            Condition(
+                name=str(name),
+                about=str(spec.get("about", "")),
+                data=dict(spec.get("data") or {}),
+                drop_cameras=tuple(spec.get("drop_cameras") or ()),
+                extrinsic_noise_deg=noise,
+            )
+        )
+    return out

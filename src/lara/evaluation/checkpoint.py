@@ -1,0 +1,113 @@
+"""Evaluate a checkpoint written by src/train.py: on its own data, another dataset or a changed rig."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import lightning as L
+from omegaconf import DictConfig, OmegaConf
+
+from lara.evaluation.rig import PerturbedRig, kept_camera_indices
+from lara.training.build import build_datamodule, build_module, trainer_kwargs
+from lara.training.checkpoints import load_checkpoint
+from lara.training.context import hydra_context
+from lara.training.record import EvalRecord
+from lara.training.summary import print_summary
+
+
+def evaluate_checkpoint(
+    ckpt_path,
+    *,
+    trainer_cfg,
+    split: str = "test",
+    data=None,
+    grid=None,
+    data_updates=None,
+    drop_cameras=(),
+    extrinsic_noise_deg: float = 0.0,
+    noise_seed: int = 0,
+    quiet: bool = False,
+    output_dir=None,
+) -> dict | None:
+    """Metrics of a checkpoint on a split (fractions, keys like "test/iou").
+
+    The model and, unless `data` (a whole data config: another dataset) is given, the data come
+    from the config stored in the checkpoint; `data_updates` (e.g. {"rig": "raised"}) changes
+    keys of that data config. `drop_cameras` / `extrinsic_noise_deg` change the rig the model is
+    shown (lara.evaluation.rig.PerturbedRig). `quiet` hides Lightning's progress bar and banners.
+    Nothing is written (no logger, no checkpoints); `output_dir` is only Lightning's root dir.
+    """
+    if split not in ("val", "test"):
+        raise ValueError(f"split must be val or test, got {split!r}")
+    ckpt_path, ckpt = load_checkpoint(ckpt_path)  # read once: checked and used
+    train_cfg = ckpt.get("lara_config")
+    if not train_cfg:
+        raise ValueError(f"ckpt_path: {ckpt_path} has no lara_config (not written by src/train.py)")
+    run_cfg = OmegaConf.create(train_cfg)
+    if grid is not None:
+        run_cfg.grid = grid
+    if data is not None:
+        run_cfg.data = data  # replaces, not merges: another dataset has other keys
+    if data_updates:
+        unknown = [k for k in data_updates if k not in run_cfg.data]
+        if unknown:
+            raise ValueError(f"data keys {unknown} are not in the checkpoint's data config (keys: {sorted(run_cfg.data)})")
+        run_cfg.data = OmegaConf.merge(run_cfg.data, dict(data_updates))
+    run_cfg.data.grid = run_cfg.grid
+    run_cfg.trainer = trainer_cfg
+
+    L.seed_everything(int(run_cfg.seed), workers=True, verbose=not quiet)
+    dm = build_datamodule(run_cfg)
+    module = build_module(run_cfg, dm)  # for the rig it was trained on: the weights must fit
+    missing, unexpected = module.load_state_dict(ckpt["state_dict"], strict=False)
+    if missing or unexpected:
+        raise ValueError(f"ckpt_path: {ckpt_path} does not match the model: missing {missing[:5]}, unexpected {unexpected[:5]}")
+    drop, noise = list(drop_cameras), float(extrinsic_noise_deg)
+    if drop or noise:
+        cameras = dm.cameras
+        kept = kept_camera_indices(cameras, drop, noise)  # bad arguments fail before any rendering
+        dm.wrap_datasets(lambda ds: PerturbedRig(ds, cameras, drop=drop, noise_deg=noise, seed=noise_seed))
+        module.model.accept_num_cameras(len(kept))
+    kwargs = trainer_kwargs(run_cfg)
+    if quiet:
+        kwargs.update(enable_progress_bar=False, enable_model_summary=False)
+    trainer = L.Trainer(**kwargs, logger=False, default_root_dir=None if output_dir is None else str(output_dir))
+    if split == "test":
+        trainer.test(module, datamodule=dm, verbose=False)
+        return module.last_test
+    trainer.validate(module, datamodule=dm, verbose=False)
+    return module.history[-1] if module.history else None
+
+
+def evaluate(cfg: DictConfig) -> EvalRecord:
+    """src/eval.py: evaluate a checkpoint on a split, write metrics.json in the eval output dir."""
+    output_dir, _, overrides, _ = hydra_context()
+    output_dir.mkdir(parents=True, exist_ok=True)
+    drop, noise = list(cfg.eval.drop_cameras), float(cfg.eval.extrinsic_noise_deg)
+    start = time.time()
+    values = evaluate_checkpoint(
+        cfg.ckpt_path,
+        trainer_cfg=cfg.trainer,
+        split=cfg.split,
+        data=cfg.get("data"),
+        grid=cfg.get("grid"),
+        drop_cameras=drop,
+        extrinsic_noise_deg=noise,
+        noise_seed=cfg.eval.noise_seed,
+        output_dir=output_dir,
+    )
+    ckpt_path = Path(str(cfg.ckpt_path)).expanduser()
+    record = EvalRecord(
+        checkpoint=str(ckpt_path),
+        split=cfg.split,
+        values=values,
+        overrides=overrides,
+        drop_cameras=drop,
+        extrinsic_noise_deg=noise,
+        wall_time_s=time.time() - start,
+        output_dir=str(output_dir.resolve()),
+    )
+    record.write(output_dir / "metrics.json")
+    print_summary({"status": "ok", cfg.split: values}, title=f"eval {ckpt_path.name} on {cfg.split}")
+    return record

@@ -1,0 +1,72 @@
+"""One training run: build, fit, validate the end state, test the best checkpoint."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import lightning as L
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from lara.training.build import build_datamodule, build_logger, build_module, trainer_kwargs
+from lara.training.callbacks import BevExampleImages
+from lara.training.checkpoints import check_checkpoint, checkpoint_callbacks
+from lara.training.record import RunRecord, clean_metrics
+
+
+def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord) -> None:
+    """Train as `cfg` says into output_dir/checkpoints; fills in `record` (steps, speed, metrics, checkpoints)."""
+    L.seed_everything(int(cfg.seed), workers=True)
+    torch.set_float32_matmul_precision(cfg.matmul_precision)
+    ckpt_path = check_checkpoint(cfg.ckpt_path) if cfg.ckpt_path else None
+    dm = build_datamodule(cfg)
+    if cfg.fail_for_test:
+        raise RuntimeError("fail_for_test")
+    module = build_module(cfg, dm)
+    module.run_config = OmegaConf.to_container(cfg, resolve=True)
+    module.run_choices = choices
+    record.num_params = sum(p.numel() for p in module.model.parameters())
+
+    ckpt_dir = output_dir / "checkpoints"
+    checkpoint, latest = checkpoint_callbacks(ckpt_dir)
+    callbacks = [checkpoint, latest, BevExampleImages(dm.cameras, cfg.callbacks.image_every_n_val)]
+    logger = build_logger(cfg, output_dir, choices)
+    kwargs = trainer_kwargs(cfg)
+    if cfg.max_minutes:
+        kwargs["max_time"] = {"minutes": float(cfg.max_minutes)}
+    trainer = L.Trainer(**kwargs, logger=logger, callbacks=callbacks, default_root_dir=str(output_dir))
+
+    fit_start = time.time()
+    trainer.fit(module, datamodule=dm, ckpt_path=str(ckpt_path) if ckpt_path else None, weights_only=False)
+    fit_time = time.time() - fit_start
+    last_path = ckpt_dir / "last.ckpt"
+    if not trainer.fast_dev_run:
+        trainer.save_checkpoint(last_path)  # the end state, also when max_minutes stopped fit mid-epoch
+    # A time budget can stop mid-epoch: validate the final weights so "final" is the end state.
+    if not trainer.fast_dev_run and (not module.history or module.history[-1]["step"] != trainer.global_step):
+        trainer.validate(module, datamodule=dm, verbose=False)
+
+    record.global_step = int(trainer.global_step)
+    record.epochs = int(trainer.current_epoch)
+    record.train_samples_per_s = trainer.global_step * dm.batch_size * trainer.world_size / max(fit_time, 1e-9)
+    record.fit_time_s = fit_time
+    record.final = clean_metrics(module.history[-1]) if module.history else None
+    record.best = clean_metrics(module.best_val())
+    record.checkpoint_best = checkpoint.best_model_path or None
+    record.checkpoint_last = str(last_path) if last_path.is_file() else None
+    if cfg.run_test and not trainer.fast_dev_run:
+        best = checkpoint.best_model_path or None
+        trainer.test(module, datamodule=dm, ckpt_path=best, verbose=False, weights_only=False)
+        record.test = clean_metrics(module.last_test)
+
+
+def finish_wandb() -> None:
+    """Close the W&B run of this process, if any (a failed run must not leave it open)."""
+    try:
+        import wandb
+
+        if wandb.run is not None:
+            wandb.finish()
+    except Exception:  # noqa: BLE001 - wandb missing or already closed
+        pass
