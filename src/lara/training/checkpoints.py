@@ -1,7 +1,16 @@
-"""Checkpoint files: the callbacks that write them during fit, and the one way to open one."""
+"""Checkpoint files: the callbacks that write them during fit, and the one way to open one.
+
+Every checkpoint is opened with torch.load(weights_only=True): tensors and plain containers
+only, so a crafted file cannot run code when it is opened. What the project writes needs no
+allow-list: Lightning's state (loops, callbacks, optimiser and scheduler state dicts) and the
+module's own keys (lara_config as a plain dict from OmegaConf.to_container, lara_choices,
+lara_history) are all plain types (tests/test_checkpoints.py).
+"""
 
 from __future__ import annotations
 
+import pickle
+import re
 from pathlib import Path
 
 import torch
@@ -26,7 +35,15 @@ def load_checkpoint(path) -> tuple[Path, dict]:
     if not p.is_file():
         raise FileNotFoundError(f"ckpt_path: no checkpoint file at {p}")
     try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=False)
+        ckpt = torch.load(p, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        found = re.search(r"GLOBAL (\S+)", str(e))
+        what = f" ({found.group(1)})" if found else ""
+        raise ValueError(
+            f"ckpt_path: {p} holds a Python object{what} that is not a tensor or a plain container; it was "
+            "refused without running it (loading such an object can run any code). Checkpoints written by src/train.py hold "
+            "none: this file was written by something else."
+        ) from None
     except Exception as e:  # corrupt, truncated or not a torch file
         raise ValueError(f"ckpt_path: {p} is not a readable checkpoint ({type(e).__name__}: {e})") from e
     if not isinstance(ckpt, dict) or "state_dict" not in ckpt:

@@ -38,7 +38,7 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord) -> 
     trainer = L.Trainer(**kwargs, logger=logger, callbacks=callbacks, default_root_dir=str(output_dir))
 
     fit_start = time.time()
-    trainer.fit(module, datamodule=dm, ckpt_path=str(ckpt_path) if ckpt_path else None, weights_only=False)
+    trainer.fit(module, datamodule=dm, ckpt_path=str(ckpt_path) if ckpt_path else None, weights_only=True)
     fit_time = time.time() - fit_start
     last_path = ckpt_dir / "last.ckpt"
     if not trainer.fast_dev_run:
@@ -57,7 +57,7 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord) -> 
     record.checkpoint_last = str(last_path) if last_path.is_file() else None
     if cfg.run_test and not trainer.fast_dev_run:
         best = checkpoint.best_model_path or None
-        trainer.test(module, datamodule=dm, ckpt_path=best, verbose=False, weights_only=False)
+        trainer.test(module, datamodule=dm, ckpt_path=best, verbose=False, weights_only=True)
         record.test = clean_metrics(module.last_test)
 
 
