@@ -21,6 +21,7 @@ max_minutes: 14            # wall-clock cap on training (null: none): stops clea
 run_test: true             # evaluate the best checkpoint on the test split after fit
 ckpt_path: null            # resume training from this Lightning checkpoint
 resume_finished: true      # in a sweep, skip a point whose output dir already has status ok and the same config
+existing_run: refuse       # a single run into a dir that holds a finished run: refuse | continue | rerun | overwrite
 fail_for_test: false       # tests: raise right after setup to exercise the failure path
 matmul_precision: high     # torch.set_float32_matmul_precision (TF32 on Ampere+ GPUs)
 

@@ -231,10 +231,11 @@ def test_resume_finished_false_reruns_a_finished_point_in_its_own_dir(tiny_sweep
     assert result.returncode == 0, result.stderr[-3000:]
     assert "skipping" not in result.stderr + result.stdout
     assert ok_path.stat().st_mtime_ns > before and json.loads(ok_path.read_text())["status"] == "ok"
-    # The old run's checkpoints are set aside, so checkpoints/ holds only the new run's.
+    # The old run's checkpoints and record are kept as generation 1, so checkpoints/ holds only the new run's.
     point = ok_path.parent
     old_names = {p.name for p in (tiny_sweep / point.name / "checkpoints").iterdir()}
-    assert {p.name for p in (point / "checkpoints.previous").iterdir()} == old_names
+    assert {p.name for p in (point / "checkpoints.previous-1").iterdir()} == old_names
+    assert (point / "metrics.previous-1.json").read_text() == (tiny_sweep / point.name / "metrics.json").read_text()
     assert {p.name for p in (point / "checkpoints").iterdir()} == old_names and "last.ckpt" in old_names
     # The switch is not part of the point's name, nor a factor of the report.
     assert {p.name for p in sweep_dir.iterdir() if p.is_dir()} == set(metrics_of(tiny_sweep))

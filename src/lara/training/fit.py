@@ -7,25 +7,34 @@ from pathlib import Path
 
 import lightning as L
 import torch
+from lightning.pytorch.callbacks import Timer
 from omegaconf import DictConfig, OmegaConf
 
+from lara.data.datamodule import BevDataModule
 from lara.training.build import build_datamodule, build_logger, build_module, trainer_kwargs
 from lara.training.callbacks import BevExampleImages
-from lara.training.checkpoints import check_checkpoint, checkpoint_callbacks
+from lara.training.checkpoints import checkpoint_callbacks
+from lara.training.module import BevSegmentationModule
 from lara.training.record import RunRecord, clean_metrics
 
 
-def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord) -> None:
-    """Train as `cfg` says into output_dir/checkpoints; fills in `record` (steps, speed, metrics, checkpoints)."""
+def build(cfg: DictConfig, choices: dict) -> tuple[BevDataModule, BevSegmentationModule]:
+    """The datamodule and the LightningModule of a config (seeded); nothing is rendered or written."""
     L.seed_everything(int(cfg.seed), workers=True)
     torch.set_float32_matmul_precision(cfg.matmul_precision)
-    ckpt_path = check_checkpoint(cfg.ckpt_path) if cfg.ckpt_path else None
     dm = build_datamodule(cfg)
+    module = build_module(cfg, dm)
+    module.run_config = OmegaConf.to_container(cfg, resolve=True)  # plain containers: weights_only loads it
+    module.run_choices = choices
+    return dm, module
+
+
+def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm: BevDataModule,
+        module: BevSegmentationModule, ckpt_path: Path | None = None) -> None:
+    """Train `module` as `cfg` says into output_dir/checkpoints (resuming from `ckpt_path`); fills in
+    `record` (steps, speed, metrics, checkpoints)."""
     if cfg.fail_for_test:
         raise RuntimeError("fail_for_test")
-    module = build_module(cfg, dm)
-    module.run_config = OmegaConf.to_container(cfg, resolve=True)
-    module.run_choices = choices
     record.num_params = sum(p.numel() for p in module.model.parameters())
 
     ckpt_dir = output_dir / "checkpoints"
@@ -40,6 +49,8 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord) -> 
     fit_start = time.time()
     trainer.fit(module, datamodule=dm, ckpt_path=str(ckpt_path) if ckpt_path else None, weights_only=True)
     fit_time = time.time() - fit_start
+    if _stopped_by_the_clock(trainer):
+        record.stopped_by = "max_minutes"
     last_path = ckpt_dir / "last.ckpt"
     if not trainer.fast_dev_run:
         trainer.save_checkpoint(last_path)  # the end state, also when max_minutes stopped fit mid-epoch
@@ -59,6 +70,17 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord) -> 
         best = checkpoint.best_model_path or None
         trainer.test(module, datamodule=dm, ckpt_path=best, verbose=False, weights_only=True)
         record.test = clean_metrics(module.last_test)
+
+
+def _stopped_by_the_clock(trainer: L.Trainer) -> bool:
+    """True when Lightning's Timer (trainer max_time, from max_minutes) ended fit before its schedule did."""
+    timer = next((c for c in trainer.callbacks if isinstance(c, Timer)), None)
+    remaining = None if timer is None else timer.time_remaining()
+    if remaining is None or remaining > 0:
+        return False
+    if trainer.max_steps > 0:
+        return trainer.global_step < trainer.max_steps
+    return trainer.max_epochs is not None and trainer.current_epoch < trainer.max_epochs
 
 
 def finish_wandb() -> None:

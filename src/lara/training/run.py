@@ -1,8 +1,10 @@
-"""src/train.py's run: check the config, decide about the run dir, fit, record, summarise.
+"""src/train.py's run: check the config, decide about the run dir, build, fit, record, summarise.
 
-A run never loses its outcome: metrics.json is written with status "running" once the config
-is checked and the run dir decided, and "ok" or "failed" (with the error) at the end. In a
-Hydra multirun a failed point returns normally so the sweep goes on; a single run re-raises.
+Nothing in the run dir is moved or rewritten before the config is checked and the model built:
+a run that fails there leaves a finished run's files as they were. From then on a run never
+loses its outcome: metrics.json is written with status "running", then "ok", "capped" or
+"failed" (with the error). In a Hydra multirun a failed point returns normally so the sweep
+goes on; a single run re-raises.
 """
 
 from __future__ import annotations
@@ -10,29 +12,50 @@ from __future__ import annotations
 import logging
 import time
 import traceback
+from pathlib import Path
 
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
 from lara.training import resume
+from lara.training.checkpoints import check_checkpoint
 from lara.training.context import hydra_context
-from lara.training.fit import finish_wandb, fit
+from lara.training.fit import build, finish_wandb, fit
 from lara.training.record import CHOICE_GROUPS, HPARAM_KEYS, RunRecord, result_config
 from lara.training.summary import print_summary
 
 log = logging.getLogger(__name__)
 
 
+def _checked(cfg: DictConfig) -> Path | None:
+    """Check the config before anything is built or written; returns the checked ckpt_path, if any.
+
+    The single call site for the config checks: lara.config_checks.validate_config(cfg) goes here.
+    """
+    try:
+        int(cfg.seed)
+    except (TypeError, ValueError):
+        raise ValueError(f"seed must be an integer, got {cfg.seed!r}") from None
+    if cfg.existing_run not in resume.EXISTING_RUN:
+        raise ValueError(f"existing_run must be one of {list(resume.EXISTING_RUN)}, got {cfg.existing_run!r}")
+    return check_checkpoint(cfg.ckpt_path) if cfg.ckpt_path else None
+
+
 def train(cfg: DictConfig) -> RunRecord:
     output_dir, choices, overrides, multirun = hydra_context()
-    output_dir.mkdir(parents=True, exist_ok=True)
     metrics_path = output_dir / "metrics.json"
+    ckpt_path = _checked(cfg)
     config = result_config(cfg)
-    decision = resume.decide(resume.RunDirState.read(output_dir), config, multirun=multirun,
-                             resume_finished=bool(cfg.resume_finished), resuming=bool(cfg.ckpt_path))
-    resume.apply(decision, output_dir)
+    state = resume.RunDirState.read(output_dir)
+    decision = resume.decide(state, config, multirun=multirun, resume_finished=bool(cfg.resume_finished),
+                             existing_run=cfg.existing_run, ckpt_path=cfg.ckpt_path, run_dir=output_dir)
     if decision.action == "skip":
+        resume.apply(decision, state, output_dir)
         return RunRecord.read(metrics_path)
+    if decision.action == "refuse":
+        resume.apply(decision, state, output_dir)  # raises ExistingRunError with the options
+    if decision.resume_from:
+        ckpt_path = check_checkpoint(decision.resume_from)
 
     record = RunRecord(
         status="running",
@@ -43,24 +66,49 @@ def train(cfg: DictConfig) -> RunRecord:
         config=config,
         output_dir=str(output_dir.resolve()),
     )
-    record.write(metrics_path)
     start = time.time()
     try:
-        fit(cfg, output_dir, choices, record)
-        record.status = "ok"
+        dm, module = build(cfg, choices)
+    except BaseException as e:  # noqa: BLE001 - a finished run in the dir is left as it was
+        return _failed(record, e, start, metrics_path, multirun, write=not state.finished)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    record.previous_run = resume.apply(decision, state, output_dir)
+    record.write(metrics_path)
+    try:
+        fit(cfg, output_dir, choices, record, dm, module, ckpt_path=ckpt_path)
+        record.status = "capped" if record.stopped_by else "ok"
     except BaseException as e:  # noqa: BLE001 - recorded, then re-raised or returned
-        record.status = "failed"
-        record.error = f"{type(e).__name__}: {e}\n{traceback.format_exc()}"
-        record.wall_time_s = time.time() - start
-        record.write(metrics_path)
-        log.error("run failed: %s (recorded in %s)", e, metrics_path)
-        if multirun and isinstance(e, Exception):
-            return record
-        raise
+        return _failed(record, e, start, metrics_path, multirun, write=True)
     finally:
         finish_wandb()
     record.wall_time_s = time.time() - start
     record.write(metrics_path)
     if rank_zero_only.rank == 0:
         print_summary(record.to_dict(), title=f"{cfg.name}: {output_dir}")
+        if record.status == "capped":
+            log.warning(capped_note(record, cfg))
     return record
+
+
+def capped_note(record: RunRecord, cfg: DictConfig) -> str:
+    """The plain-words line under the summary of a run that max_minutes stopped."""
+    planned = OmegaConf.select(cfg, "trainer.max_steps", default=None)
+    of = f" of {planned:,}" if isinstance(planned, int) and planned > 0 else ""
+    return (f"this run did NOT train its full schedule: max_minutes={cfg.max_minutes} stopped it at step "
+            f"{record.global_step:,}{of}. Its metrics.json says status capped, and sweep reports leave it out of "
+            "their means unless include_capped=true. Set max_minutes=null to train the full schedule.")
+
+
+def _failed(record: RunRecord, e: BaseException, start: float, metrics_path: Path, multirun: bool,
+            write: bool) -> RunRecord:
+    """Record a failure (when `write`); a sweep point returns it so the sweep goes on, a single run re-raises."""
+    record.status = "failed"
+    record.error = f"{type(e).__name__}: {e}\n{traceback.format_exc()}"
+    record.wall_time_s = time.time() - start
+    if write:
+        metrics_path.parent.mkdir(parents=True, exist_ok=True)
+        record.write(metrics_path)
+        log.error("run failed: %s (recorded in %s)", e, metrics_path)
+    if multirun and isinstance(e, Exception):
+        return record
+    raise e
