@@ -17,7 +17,7 @@ defaults:
 name: lara                 # run name (W&B run name, summary table title)
 sweep_name: null           # set by sweep files: W&B group and multirun folder
 seed: 0
-max_minutes: 14            # wall-clock cap on training (null: none): stops cleanly, then validates and tests
+max_minutes: null          # optional wall-clock cap on training: stops cleanly, validates, tests; status capped
 run_test: true             # evaluate the best checkpoint on the test split after fit
 ckpt_path: null            # resume training from this Lightning checkpoint
 resume_finished: true      # in a sweep, skip a point whose output dir already has status ok and the same config

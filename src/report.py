@@ -14,8 +14,10 @@ def main(argv=None) -> None:
     parser.add_argument("--out", default=None, help="where to write the report (default: the multirun dir)")
     parser.add_argument("--metric", default=DEFAULT_METRIC,
                         help="section.name in metrics.json, e.g. best.val/iou, final.val/iou, test.test/iou")
+    parser.add_argument("--include-capped", action="store_true",
+                        help="count runs stopped by max_minutes (status capped) in the means (default: left out)")
     args = parser.parse_args(argv)
-    result = write_report(args.multirun_dir, args.out, metric=args.metric)
+    result = write_report(args.multirun_dir, args.out, metric=args.metric, include_capped=args.include_capped)
     print(result["markdown"].read_text())
     for kind in ("markdown", "csv", "plot", "curves"):
         if result[kind] is not None:  # curves need logger=csv runs

@@ -6,7 +6,6 @@
 #   python src/train.py -m sweep=azimuth_fade_cpu logger=csv        # 4 points, about 50 min on 2 cores
 #   python src/rig_transfer.py sweep_dir=multirun/azimuth_fade_cpu
 sweep_name: azimuth_fade_cpu
-max_minutes: 15                   # safety cap per point; 3,000 steps take about 11-12 min
 azimuth_bias:
   fade_steps: 2000
 

@@ -4,10 +4,7 @@
 #   python src/report.py multirun/input_embeddings_cpu
 sweep_name: input_embeddings_cpu
 # Each point trains the CPU demo as `python src/train.py` does (full val and test splits) but for
-# 2,500 steps instead of 3,000, so that 10 points fit in about 2 hours; max_minutes is only a
-# safety cap (120 min / points) for a slow machine: a capped point shows in the report's steps.
-# (Points took 10.5-12 min on a busy day; a cap of 11 stopped both `rays` points near step 2,345.)
-max_minutes: 12
+# 2,500 steps instead of 3,000, so that 10 points fit in about 2 hours (10.5-12 min a point).
 trainer:
   max_steps: 2500
 # The README's table of this sweep was measured with the CPU demo of the time, whose decoder was

@@ -3,9 +3,7 @@
 #   python src/train.py -m sweep=sensitivity_M_cpu             # 8 points, about 80 min on 2 cores
 sweep_name: sensitivity_M_cpu
 # Each point trains the CPU demo as `python src/train.py` does (same steps, full val and test
-# splits), so every point compares step for step with the default run; max_minutes is only a
-# safety cap (110 min / points) for a slow machine: a capped point says so in its final step.
-max_minutes: 13
+# splits), so every point compares step for step with the default run.
 
 hydra:
   sweep:

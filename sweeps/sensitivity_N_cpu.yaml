@@ -9,9 +9,7 @@ sweep_name: sensitivity_N_cpu
 # config as that sweep's `rays` points. Three values of N (a quarter, one and two times the
 # default) keep the sweep under 1.5 hours; a grid on the command line replaces this one:
 #   python src/train.py -m sweep=sensitivity_N_cpu latents.N=16,32,64,128,256
-# max_minutes is only a safety cap for a slow machine: a capped point shows in the report's steps.
 # N = 256 steps take about 0.35 s here (N = 128: 0.27 s), so 2,500 of them need about 15 min.
-max_minutes: 17
 trainer:
   max_steps: 2500
 # The README's table of this sweep was measured with the CPU demo of the time, whose decoder was

@@ -5,9 +5,7 @@
 #   python src/train.py -m sweep=settings_visibility_cpu          # 4 points, about 45 min on 2 cores
 sweep_name: settings_visibility_cpu
 # Each point trains the CPU demo as `python src/train.py` does (same steps, full val and test
-# splits), so every point compares step for step with the default run; max_minutes is only a
-# safety cap (110 min / points) for a slow machine: a capped point says so in its final step.
-max_minutes: 27
+# splits), so every point compares step for step with the default run.
 
 hydra:
   sweep:

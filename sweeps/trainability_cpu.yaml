@@ -6,7 +6,6 @@
 #   python src/report.py multirun/trainability_cpu
 sweep_name: trainability_cpu
 run_test: false
-max_minutes: 9                    # safety cap per point; 1200 steps take about 5 min
 trainer:
   max_steps: 1200
   max_epochs: 100

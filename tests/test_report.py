@@ -171,3 +171,17 @@ def test_cli_writes_the_report(embedding_sweep, tmp_path):
                              "--out", str(tmp_path / "cli")], capture_output=True, text=True, check=True)
     assert "| rays | 32.0 ± 2.8" in result.stdout
     assert {p.name for p in (tmp_path / "cli").iterdir()} == {"report.md", "report.csv", "report.png"}
+
+
+def test_capped_runs_stay_out_of_the_means_unless_asked(tmp_path):
+    write_run(tmp_path, ["input_emb=rays", "seed=0"], 0.30)
+    write_run(tmp_path, ["input_emb=rays", "seed=1"], 0.10, status="capped", steps=1535)
+    write_run(tmp_path, ["input_emb=fourier", "seed=0"], 0.20)
+    runs = load_runs(tmp_path)
+    left_out = {r.label: r for r in summarise(runs).rows}
+    assert left_out["rays"].values == [30.0] and left_out["rays"].n_missing == 0
+    text = to_markdown(summarise(runs))
+    assert "1 capped run(s) are left out of the means" in text and "stopped at step 1,535" in text
+    included = {r.label: r for r in summarise(runs, include_capped=True).rows}
+    assert included["rays"].values == [30.0, 10.0] and included["rays"].steps == [2500, 1535]
+    assert "are in the means above" in to_markdown(summarise(runs, include_capped=True))

@@ -23,7 +23,6 @@ CONF = REPO / "conf"
 SWEEPS = sorted((REPO / "sweeps").glob("*.yaml"))
 CPU_SWEEPS = [p for p in SWEEPS if p.stem.endswith("_cpu")]
 PAPER_SWEEPS = [p for p in SWEEPS if not p.stem.endswith("_cpu")]
-CPU_BUDGET_MIN = 120  # each CPU-scale sweep must finish in about 2 h on a 2-core machine
 
 
 def grid_of(path: Path) -> dict[str, list[str]]:
@@ -64,13 +63,11 @@ CPU_ONLY_SWEEPS = {"trainability_cpu", "azimuth_fade_cpu"}
 
 
 @pytest.mark.parametrize("path", CPU_SWEEPS, ids=lambda p: p.stem)
-def test_cpu_sweeps_fit_the_two_hour_budget(path):
+def test_cpu_sweeps_are_cpu_twins_without_a_clock(path):
     cfg = OmegaConf.load(path)
-    points = 1
-    for values in grid_of(path).values():
-        points *= len(values)
     assert "experiment" not in grid_of(path), "CPU twins run the SimScenes default, not a nuScenes bundle"
-    assert cfg.max_minutes * points <= CPU_BUDGET_MIN, f"{path.name}: {points} points x {cfg.max_minutes} min"
+    # No wall-clock cap decides a result: every point trains its full schedule.
+    assert cfg.get("max_minutes") is None, f"{path.name} sets max_minutes"
     if path.stem not in CPU_ONLY_SWEEPS:
         paper_twin = path.with_name(path.stem.removesuffix("_cpu") + ".yaml")
         assert paper_twin.exists()

@@ -114,6 +114,20 @@ def test_bad_input_messages(tmp_path):
     assert p.returncode != 0 and "corrupt.ckpt" in p.stderr
 
 
+def test_no_wall_clock_cap_by_default():
+    assert compose([]).max_minutes is None
+
+
+def test_a_run_stopped_by_max_minutes_is_recorded_as_capped(tmp_path):
+    p = run_cli(["experiment=tiny", "logger=none", "max_minutes=0.0001", "hydra.run.dir=c"], tmp_path)
+    record = json.loads((tmp_path / "c" / "metrics.json").read_text())
+    assert record["status"] == "capped" and record["stopped_by"] == "max_minutes"
+    assert 1 <= record["global_step"] < 4 and record["final"]["step"] == record["global_step"]
+    assert "did NOT train its full schedule: max_minutes=0.0001 stopped it at step" in p.stdout + p.stderr
+    for ckpt in (tmp_path / "c" / "checkpoints").iterdir():  # Lightning's Timer state opens with weights_only
+        assert "callbacks" in torch.load(ckpt, weights_only=True)
+
+
 def test_failed_run_is_recorded(tmp_path):
     p = run_cli(["experiment=tiny", "fail_for_test=true", "hydra.run.dir=failed"], tmp_path, check=False)
     assert p.returncode != 0

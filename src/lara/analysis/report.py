@@ -2,7 +2,8 @@
 
 Runs are read as records (lara.analysis.runs, lara.training.record): the keys that vary between
 runs, other than the seed, are the swept keys; the runs sharing their values form one row
-(mean ± sample std over seeds). Only `status == "ok"` runs enter the mean; failed runs
+(mean ± sample std over seeds). Only `status == "ok"` runs enter the mean (and, if asked, runs
+stopped by max_minutes, status capped, which are otherwise counted and listed); failed runs
 and points that never wrote a result are counted so a broken sweep is visible, not hidden.
 
 IoUs are stored as fractions and reported in percent, like the paper. The paper's nuScenes
@@ -80,6 +81,8 @@ class Summary:
     failed: list[Run]
     missing: list[Run]
     num_runs: int
+    capped: list[Run] = field(default_factory=list)  # stopped by max_minutes
+    include_capped: bool = False  # whether the capped runs are in the means
 
     @property
     def key_label(self) -> str:
@@ -92,8 +95,13 @@ def sweep_name(runs: list[Run], root: Path) -> str:
     return names.pop() if len(names) == 1 else root.name
 
 
-def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep") -> Summary:
-    """Group runs by their swept-key values and average the metric (in %) over seeds."""
+def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep", include_capped: bool = False) -> Summary:
+    """Group runs by their swept-key values and average the metric (in %) over seeds.
+
+    Runs stopped by max_minutes (status capped) did not train their schedule: they stay out of
+    the means unless `include_capped`, and the report says how many it left out.
+    """
+    counted = ("ok", "capped") if include_capped else ("ok",)
     if not runs:
         raise ValueError(f"sweep {name!r}: no runs found (no metrics.json and no .hydra dirs)")
     keys = swept_keys(runs)
@@ -105,13 +113,13 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
     rows = []
     for setting in sorted(groups, key=setting_sort_key):
         members = groups[setting]
-        ok = [r for r in members if r.status == "ok"]
+        ok = [r for r in members if r.status in counted]
         values, extra = [], []
         steps = [int(r.record.global_step) for r in ok if r.record.global_step is not None]
         for r in ok:
             v = r.record.metric(metric)
             if v is None:
-                raise ValueError(f"{r.path / 'metrics.json'}: status ok but no {metric!r}")
+                raise ValueError(f"{r.path / 'metrics.json'}: status {r.status} but no {metric!r}")
             values.append(100.0 * v)
             s = r.record.metric(secondary) if secondary else None
             if s is not None:
@@ -122,7 +130,7 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
                 setting=setting,
                 values=values,
                 n_failed=sum(r.status == "failed" for r in members),
-                n_missing=sum(r.status not in ("ok", "failed") for r in members),
+                n_missing=sum(r.status not in ("ok", "capped", "failed") for r in members),
                 paper=paper,
                 secondary=extra,
                 steps=steps,
@@ -134,8 +142,10 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
         keys=keys,
         rows=rows,
         failed=[r for r in runs if r.status == "failed"],
-        missing=[r for r in runs if r.status not in ("ok", "failed")],
+        missing=[r for r in runs if r.status not in ("ok", "capped", "failed")],
         num_runs=len(runs),
+        capped=[r for r in runs if r.status == "capped"],
+        include_capped=include_capped,
     )
 
 
@@ -159,6 +169,17 @@ def to_markdown(summary: Summary) -> str:
     notes = [PAPER_FINDINGS[k] for k in summary.keys if k in PAPER_FINDINGS]
     if notes:
         lines += ["", *(f"Note: {n}." for n in notes)]
+    if summary.capped:
+        lines += ["", "### Runs stopped by max_minutes (status capped)", ""]
+        if summary.include_capped:
+            lines.append(f"{len(summary.capped)} capped run(s) are in the means above (--include-capped):")
+        else:
+            lines.append(f"{len(summary.capped)} capped run(s) are left out of the means above "
+                         "(they did not train their full schedule; src/report.py --include-capped puts them in):")
+        lines.append("")
+        for run in summary.capped:
+            overrides = " ".join(f"{k}={v}" for k, v in run.overrides.items())
+            lines.append(f"- `{overrides}`: stopped at step {run.record.global_step:,}")
     if summary.failed:
         lines += ["", "### Failed runs", ""]
         for run in summary.failed:
@@ -295,11 +316,12 @@ def plot(summary: Summary, path: str | Path) -> Path:
     return path
 
 
-def write_report(root: str | Path, out_dir: str | Path | None = None, metric: str = DEFAULT_METRIC) -> dict:
+def write_report(root: str | Path, out_dir: str | Path | None = None, metric: str = DEFAULT_METRIC,
+                 include_capped: bool = False) -> dict:
     """Table and Mermaid chart (report.md), table (report.csv) and plot (report.png) of a sweep."""
     root = Path(root)
     runs = load_runs(root)
-    summary = summarise(runs, metric=metric, name=sweep_name(runs, root))
+    summary = summarise(runs, metric=metric, name=sweep_name(runs, root), include_capped=include_capped)
     out = Path(out_dir) if out_dir is not None else root
     out.mkdir(parents=True, exist_ok=True)
     markdown = out / "report.md"

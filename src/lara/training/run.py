@@ -96,7 +96,7 @@ def capped_note(record: RunRecord, cfg: DictConfig) -> str:
     of = f" of {planned:,}" if isinstance(planned, int) and planned > 0 else ""
     return (f"this run did NOT train its full schedule: max_minutes={cfg.max_minutes} stopped it at step "
             f"{record.global_step:,}{of}. Its metrics.json says status capped, and sweep reports leave it out of "
-            "their means unless include_capped=true. Set max_minutes=null to train the full schedule.")
+            "their means unless asked (src/report.py --include-capped). Set max_minutes=null to train the full schedule.")
 
 
 def _failed(record: RunRecord, e: BaseException, start: float, metrics_path: Path, multirun: bool,
