@@ -1,7 +1,7 @@
 """The attention study: `python src/attention.py ckpt_path=<file> [split=val num_samples=50 latent=10 head=5]`.
 
 Writes attention.json (the MSE on overlaps) and, per plotted sample, the reprojection and polar
-plots into the Hydra output dir; see lara.analysis.attention_study and docs/attention.md.
+plots into the Hydra output dir; see lara.evaluation.attention_study and docs/attention.md.
 """
 
 import hydra
@@ -12,7 +12,7 @@ from omegaconf import DictConfig, OmegaConf
 def main(cfg: DictConfig):
     from hydra.core.hydra_config import HydraConfig
 
-    from lara.analysis.attention_study import attention_study
+    from lara.evaluation.attention_study import attention_study
 
     out_dir = HydraConfig.get().runtime.output_dir
     record = attention_study(

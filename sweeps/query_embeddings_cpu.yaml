@@ -4,10 +4,7 @@
 defaults:
   - override /experiment: cpu_demo_v1   # the CPU demo these tables were measured with
 sweep_name: query_embeddings_cpu
-# Each point trains the CPU demo model (full val and test splits) for 3,000 steps; max_minutes
-# is only a safety cap (110 min / points) for a slow machine: a capped point says so in its
-# final step.
-max_minutes: 13
+# Each point trains the CPU demo model (full val and test splits) for 3,000 steps.
 trainer:
   max_steps: 3000
 

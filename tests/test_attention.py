@@ -26,7 +26,7 @@ from lara.analysis.attention import (
     peak_normalised,
     wrap_angle,
 )
-from lara.analysis.attention_study import attention_study
+from lara.evaluation.attention_study import attention_study
 from lara.data.batch import NUSCENES_CAMERAS
 from lara.data.simscenes.rig import rig_cameras, rig_specs
 from lara.geometry import BevGrid, camera_rotation, ray_directions, rigid_transform
@@ -202,7 +202,7 @@ def train_tiny(out_dir, input_emb):
     cwd = os.getcwd()
     os.chdir(out_dir)  # outside Hydra, the run writes into the working directory
     try:
-        assert train(cfg)["status"] == "ok"
+        assert train(cfg).status == "ok"
     finally:
         os.chdir(cwd)
     return out_dir / "checkpoints" / "last.ckpt"
@@ -237,7 +237,7 @@ def test_cli_writes_the_json_and_the_plots(tiny_checkpoints, tmp_path):
 
 def test_the_study_matches_the_metric_on_the_model_attention(tiny_checkpoints, tmp_path):
     """attention.json's number is the metric of lara.analysis.attention on the model's own attention."""
-    from lara.analysis.attention_study import load_attention_model
+    from lara.evaluation.attention_study import load_attention_model
 
     record = attention_study(tiny_checkpoints["cam_idx_fourier"], tmp_path, num_samples=1, num_plot_samples=0,
                              progress=False)

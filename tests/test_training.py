@@ -89,7 +89,9 @@ def test_cli_train_writes_metrics_checkpoints_and_resumes(tmp_path):
     assert (run_dir / ".hydra" / "config.yaml").is_file()
     last = run_dir / "checkpoints" / "last.ckpt"
     assert last.is_file() and record["checkpoint_last"] == str(last)
-    assert torch.load(last, weights_only=False)["global_step"] == 4
+    # Every checkpoint train writes opens with weights_only=True (no allow-list needed).
+    assert torch.load(last, weights_only=True)["global_step"] == 4
+    assert isinstance(torch.load(record["checkpoint_best"], weights_only=True)["lara_config"], dict)
     # resume from last.ckpt for 2 more steps: global step continues from 4
     run_cli(["experiment=tiny", "logger=none", f"ckpt_path={last}", "trainer.max_steps=6", "trainer.max_epochs=3", "hydra.run.dir=resumed"], tmp_path)
     resumed = json.loads((tmp_path / "resumed" / "metrics.json").read_text())
@@ -110,6 +112,20 @@ def test_bad_input_messages(tmp_path):
     bad.write_bytes(b"not a checkpoint")
     p = run_cli([f"ckpt_path={bad}"], tmp_path, script="eval.py", check=False)
     assert p.returncode != 0 and "corrupt.ckpt" in p.stderr
+
+
+def test_no_wall_clock_cap_by_default():
+    assert compose([]).max_minutes is None
+
+
+def test_a_run_stopped_by_max_minutes_is_recorded_as_capped(tmp_path):
+    p = run_cli(["experiment=tiny", "logger=none", "max_minutes=0.0001", "hydra.run.dir=c"], tmp_path)
+    record = json.loads((tmp_path / "c" / "metrics.json").read_text())
+    assert record["status"] == "capped" and record["stopped_by"] == "max_minutes"
+    assert 1 <= record["global_step"] < 4 and record["final"]["step"] == record["global_step"]
+    assert "did NOT train its full schedule: max_minutes=0.0001 stopped it at step" in p.stdout + p.stderr
+    for ckpt in (tmp_path / "c" / "checkpoints").iterdir():  # Lightning's Timer state opens with weights_only
+        assert "callbacks" in torch.load(ckpt, weights_only=True)
 
 
 def test_failed_run_is_recorded(tmp_path):
@@ -172,7 +188,7 @@ def test_last_checkpoint_follows_the_run_after_the_best_one(tmp_path):
     """val/iou falls after the first epoch: best stays at epoch 0, last.ckpt must still move on."""
     import lightning as L
 
-    from lara.training.run import checkpoint_callbacks
+    from lara.training.checkpoints import checkpoint_callbacks
 
     class Falling(L.LightningModule):
         def __init__(self):
@@ -193,7 +209,7 @@ def test_last_checkpoint_follows_the_run_after_the_best_one(tmp_path):
     trainer = L.Trainer(max_epochs=3, callbacks=[best, latest], logger=False, enable_progress_bar=False,
                         enable_model_summary=False, default_root_dir=str(tmp_path))
     trainer.fit(Falling(), train_dataloaders=data, val_dataloaders=data)
-    assert torch.load(best.best_model_path, weights_only=False)["epoch"] == 0
-    last = torch.load(tmp_path / "last.ckpt", weights_only=False)
+    assert torch.load(best.best_model_path, weights_only=True)["epoch"] == 0
+    last = torch.load(tmp_path / "last.ckpt", weights_only=True)
     assert last["global_step"] == trainer.global_step == 6
     assert sorted(p.name for p in tmp_path.iterdir()) == ["best-epoch=0-step=2.ckpt", "last.ckpt"]

@@ -38,8 +38,9 @@ from lara.analysis.attention import (
 )
 from lara.embeddings.input import INPUT_EMBEDDINGS
 from lara.model.lara import LaRa
+from lara.evaluation.checkpoint import checkpoint_config, load_weights
 from lara.training.build import build_datamodule, build_module
-from lara.training.run import checkpoint_config, load_checkpoint, load_weights
+from lara.training.checkpoints import load_checkpoint
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +82,7 @@ def input_embedding_name(run_cfg, choices: dict) -> str:
 
 def checkpoint_input_embedding(ckpt_path) -> str:
     """The input embedding a checkpoint was trained with (its name in conf/input_emb/)."""
-    ckpt_path, ckpt = load_checkpoint(ckpt_path, weights_only=True)
+    ckpt_path, ckpt = load_checkpoint(ckpt_path)
     return input_embedding_name(checkpoint_config(ckpt_path, ckpt), dict(ckpt.get("lara_choices") or {}))
 
 
@@ -91,7 +92,7 @@ def load_attention_model(ckpt_path, *, data=None, grid=None, data_updates=None):
     Bad input fails here with the key named: not a readable checkpoint, no LaRa input
     cross-attention in its weights, a data config without the cameras the model was trained on.
     """
-    ckpt_path, ckpt = load_checkpoint(ckpt_path, weights_only=True)
+    ckpt_path, ckpt = load_checkpoint(ckpt_path)
     if ATTENTION_KEY not in ckpt["state_dict"]:
         keys = sorted(ckpt["state_dict"])
         raise ValueError(

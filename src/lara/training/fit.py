@@ -1,0 +1,94 @@
+"""One training run: build, fit, validate the end state, test the best checkpoint."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import Timer
+from omegaconf import DictConfig, OmegaConf
+
+from lara.data.datamodule import BevDataModule
+from lara.training.build import build_datamodule, build_logger, build_module, trainer_kwargs
+from lara.training.callbacks import logging_callbacks
+from lara.training.checkpoints import checkpoint_callbacks
+from lara.training.module import BevSegmentationModule
+from lara.training.record import RunRecord, clean_metrics
+
+
+def build(cfg: DictConfig, choices: dict) -> tuple[BevDataModule, BevSegmentationModule]:
+    """The datamodule and the LightningModule of a config (seeded); nothing is rendered or written."""
+    L.seed_everything(int(cfg.seed), workers=True)
+    torch.set_float32_matmul_precision(cfg.matmul_precision)
+    dm = build_datamodule(cfg)
+    module = build_module(cfg, dm)
+    module.run_config = OmegaConf.to_container(cfg, resolve=True)  # plain containers: weights_only loads it
+    module.run_choices = choices
+    return dm, module
+
+
+def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm: BevDataModule,
+        module: BevSegmentationModule, ckpt_path: Path | None = None) -> None:
+    """Train `module` as `cfg` says into output_dir/checkpoints (resuming from `ckpt_path`); fills in
+    `record` (steps, speed, metrics, checkpoints)."""
+    if cfg.fail_for_test:
+        raise RuntimeError("fail_for_test")
+    record.num_params = sum(p.numel() for p in module.model.parameters())
+
+    ckpt_dir = output_dir / "checkpoints"
+    checkpoint, latest = checkpoint_callbacks(ckpt_dir)
+    callbacks = [checkpoint, latest, *logging_callbacks(cfg)]
+    logger = build_logger(cfg, output_dir, choices)
+    kwargs = trainer_kwargs(cfg)
+    if cfg.max_minutes:
+        kwargs["max_time"] = {"minutes": float(cfg.max_minutes)}
+    trainer = L.Trainer(**kwargs, logger=logger, callbacks=callbacks, default_root_dir=str(output_dir))
+
+    fit_start = time.time()
+    trainer.fit(module, datamodule=dm, ckpt_path=str(ckpt_path) if ckpt_path else None, weights_only=True)
+    fit_time = time.time() - fit_start
+    if _stopped_by_the_clock(trainer):
+        record.stopped_by = "max_minutes"
+    last_path = ckpt_dir / "last.ckpt"
+    if not trainer.fast_dev_run:
+        trainer.save_checkpoint(last_path)  # the end state, also when max_minutes stopped fit mid-epoch
+    # A time budget can stop mid-epoch: validate the final weights so "final" is the end state.
+    if not trainer.fast_dev_run and (not module.history or module.history[-1]["step"] != trainer.global_step):
+        trainer.validate(module, datamodule=dm, verbose=False)
+
+    record.global_step = int(trainer.global_step)
+    record.epochs = int(trainer.current_epoch)
+    record.train_samples_per_s = trainer.global_step * dm.batch_size * trainer.world_size / max(fit_time, 1e-9)
+    record.fit_time_s = fit_time
+    record.final = clean_metrics(module.history[-1]) if module.history else None
+    record.best = clean_metrics(module.best_val())
+    record.checkpoint_best = checkpoint.best_model_path or None
+    record.checkpoint_last = str(last_path) if last_path.is_file() else None
+    if cfg.run_test and not trainer.fast_dev_run:
+        best = checkpoint.best_model_path or None
+        trainer.test(module, datamodule=dm, ckpt_path=best, verbose=False, weights_only=True)
+        record.test = clean_metrics(module.last_test)
+
+
+def _stopped_by_the_clock(trainer: L.Trainer) -> bool:
+    """True when Lightning's Timer (trainer max_time, from max_minutes) ended fit before its schedule did."""
+    timer = next((c for c in trainer.callbacks if isinstance(c, Timer)), None)
+    remaining = None if timer is None else timer.time_remaining()
+    if remaining is None or remaining > 0:
+        return False
+    if trainer.max_steps > 0:
+        return trainer.global_step < trainer.max_steps
+    return trainer.max_epochs is not None and trainer.current_epoch < trainer.max_epochs
+
+
+def finish_wandb() -> None:
+    """Close the W&B run of this process, if any (a failed run must not leave it open)."""
+    try:
+        import wandb
+
+        if wandb.run is not None:
+            wandb.finish()
+    except Exception:  # noqa: BLE001 - wandb missing or already closed
+        pass
