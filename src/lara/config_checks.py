@@ -1,0 +1,354 @@
+"""Checks of a composed config before anything is built, and of what eval is given.
+
+validate_config(cfg) looks at every size, count and probability of a train config (the one
+src/train.py composes) and raises one ConfigError listing every problem, each as
+`key=value: what is allowed`. It imports no torch / Lightning / lara model code, so a refused
+config fails in the time Hydra takes to compose it, before the model imports.
+
+check_eval_overrides(eval_cfg, checkpoint_cfg) refuses model choices given to eval that differ
+from the checkpoint's (eval builds the checkpoint's model, so they would be ignored), and
+checkpoint_identity(path, ckpt) is what eval's metrics.json records of the checkpoint it read.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+# Lightning's seed_everything accepts numpy's uint32 seeds only.
+MAX_SEED = 2**32 - 1
+# The image encoder's output stride: SimScenes renders image sizes that are multiples of it.
+ENCODER_STRIDE = 8
+# SimScenes images are a nuScenes 900 x 1600 frame resized to width W, top rows cropped.
+NUSCENES_IMAGE_HW = (900, 1600)
+TASKS = ("vehicle", "drivable")
+SCHEDULERS = ("constant", "step", "cosine")
+MATMUL_PRECISIONS = ("highest", "high", "medium")
+# Config groups that make the model: build.build_model reads these (and the grid).
+MODEL_KEYS = ("encoder", "input_emb", "query", "embed_dim", "latents", "decoder", "azimuth_bias")
+# Keys eval.yaml takes itself; any other key given to eval belongs to the checkpoint's config.
+EVAL_KEYS = ("ckpt_path", "split", "eval", "trainer", "data", "grid", "hydra")
+
+_ABSENT = object()
+
+
+class ConfigError(ValueError):
+    """A config that cannot make a run; the message lists every problem, one per line."""
+
+
+def show(value) -> str:
+    """A value as the user would write it on the command line (strings quoted)."""
+    if isinstance(value, (DictConfig, ListConfig)):
+        value = OmegaConf.to_container(value, resolve=True)
+    return repr(value) if isinstance(value, str) else str(value)
+
+
+def is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+class Problems:
+    """Collects `key=value: allowed` lines; each check returns the value when it is valid, else None."""
+
+    def __init__(self, cfg: DictConfig):
+        self.cfg = cfg
+        self.lines: list[str] = []
+
+    def add(self, key: str, value, allowed: str) -> None:
+        self.lines.append(f"{key}={show(value)}: {allowed}")
+
+    def get(self, key: str):
+        return OmegaConf.select(self.cfg, key, default=_ABSENT)
+
+    def integer(self, key: str, low: int | None = None, high: int | None = None, *, also=(), optional=False,
+                why: str = ""):
+        """An int in [low, high], or one of `also` (e.g. -1 = unlimited), or None when optional."""
+        value = self.get(key)
+        if value is _ABSENT or (value is None and optional):
+            return None
+        if is_int(value) and (value in also or ((low is None or value >= low) and (high is None or value <= high))):
+            return value
+        rule = "an integer" + (f" >= {low}" if high is None and low is not None else "")
+        if low is not None and high is not None:
+            rule = f"an integer in [{low}, {high}]"
+        extras = [show(a) for a in also] + (["null"] if optional else [])
+        self.add(key, value, f"must be {rule}" + (f" (or {' or '.join(extras)})" if extras else "") + why)
+        return None
+
+    def number(self, key: str, low: float | None = None, *, above: bool = False, high: float | None = None,
+               optional=False, why: str = ""):
+        """A finite number >= low (> low when `above`) and <= high, or None when optional."""
+        value = self.get(key)
+        if value is _ABSENT or (value is None and optional):
+            return None
+        ok = is_number(value) and (low is None or (value > low if above else value >= low)) and (
+            high is None or value <= high)
+        if ok:
+            return float(value)
+        parts = [f"{'>' if above else '>='} {low}"] if low is not None else []
+        parts += [f"<= {high}"] if high is not None else []
+        rule = "a finite number" + (" " + " and ".join(parts) if parts else "")
+        self.add(key, value, f"must be {rule}" + (" (or null)" if optional else "") + why)
+        return None
+
+    def boolean(self, key: str) -> None:
+        value = self.get(key)
+        if value is not _ABSENT and not isinstance(value, bool):
+            self.add(key, value, "must be true or false")
+
+    def choice(self, key: str, allowed) -> None:
+        value = self.get(key)
+        if value is not _ABSENT and value not in allowed:
+            self.add(key, value, f"must be one of {', '.join(allowed)}")
+
+
+def validate_config(cfg: DictConfig) -> None:
+    """Raise ConfigError listing every size, count or probability of a train config that cannot make a run."""
+    problems = config_problems(cfg)
+    if problems:
+        raise ConfigError(
+            f"{len(problems)} config value{'s' if len(problems) > 1 else ''} cannot make a run "
+            "(checked before anything was built):\n  " + "\n  ".join(problems)
+        )
+
+
+def config_problems(cfg: DictConfig) -> list[str]:
+    """The `key=value: allowed` lines of validate_config (empty: the config is valid)."""
+    p = Problems(cfg)
+    p.integer("seed", 0, MAX_SEED, why=" (numpy / Lightning seeds are uint32)")
+    p.number("max_minutes", 0, above=True, optional=True, why=" (null: no time limit)")
+    p.boolean("run_test")
+    p.choice("matmul_precision", MATMUL_PRECISIONS)
+    grid_shape = _check_grid(p)
+    _check_model(p, grid_shape)
+    _check_data(p)
+    _check_optim(p)
+    max_steps = _check_trainer(p)
+    warmup = p.integer("scheduler.warmup_steps", 0)
+    if warmup is not None and max_steps is not None and max_steps > 0 and warmup >= max_steps:
+        p.add("scheduler.warmup_steps", warmup, f"must be < trainer.max_steps={max_steps} (the run would never "
+              "leave its warm-up)")
+    p.integer("callbacks.image_every_n_val", 1)
+    _check_distance_bands(p, grid_shape)
+    return p.lines
+
+
+def _check_grid(p: Problems) -> tuple[int, int] | None:
+    """The grid's cell counts (X, Y) when its extents and resolution are valid (as lara.geometry.BevGrid)."""
+    bounds = {k: p.number(f"grid.{k}") for k in ("x_min", "x_max", "y_min", "y_max")}
+    res = p.number("grid.resolution", 0, above=True, why=" (metres per cell)")
+    extents = {}
+    for axis in ("x", "y"):
+        lo, hi = bounds[f"{axis}_min"], bounds[f"{axis}_max"]
+        if lo is not None and hi is not None and hi <= lo:
+            p.add(f"grid.{axis}_max", hi, f"must be > grid.{axis}_min={lo}")
+        elif lo is not None and hi is not None:
+            extents[axis] = hi - lo
+    if res is None or len(extents) < 2:
+        return None
+    shape = [(e / res) for e in extents.values()]
+    if any(abs(cells - round(cells)) > 1e-6 for cells in shape):
+        p.add("grid.resolution", res,
+              f"must divide the grid's extents into whole cells (x: {extents['x']} m, y: {extents['y']} m)")
+        return None
+    return tuple(int(round(cells)) for cells in shape)
+
+
+def _check_model(p: Problems, grid_shape) -> None:
+    p.integer("embed_dim", 1, why=" (MLP_ray width)")
+    p.integer("latents.N", 1, why=" (number of latents)")
+    width = p.integer("latents.M", 1, why=" (latent width)")
+    p.integer("latents.L", 0, why=" (self-attention layers)")
+    for key in ("latents.cross_heads", "latents.self_heads"):
+        heads = p.integer(key, 1)
+        if heads is not None and width is not None and width % heads:
+            p.add(key, heads, f"must divide latents.M={width} (each head gets M / heads channels)")
+    p.number("latents.init_std", 0)
+    p.number("latents.mlp_ratio", 0, above=True)
+    query_dim = p.integer("decoder.query_dim", 1, why=" (MLP_bev width)")
+    heads = p.integer("decoder.heads", 1)
+    if heads is not None and query_dim is not None and query_dim % heads:
+        p.add("decoder.heads", heads, f"must divide decoder.query_dim={query_dim} (each head gets query_dim / heads "
+              "channels)")
+    q = p.integer("decoder.query_downsample", 1)
+    if q is not None and grid_shape is not None and (grid_shape[0] % q or grid_shape[1] % q):
+        p.add("decoder.query_downsample", q, f"must divide the grid's {grid_shape[0]} x {grid_shape[1]} cells")
+    p.integer("decoder.bev_cnn_width", 1)
+    p.boolean("decoder.residual")
+    p.number("azimuth_bias.kappa")
+    p.boolean("azimuth_bias.learned")
+    p.integer("azimuth_bias.fade_steps", 0, why=" (0: no fade)")
+    p.integer("encoder.out_channels", 1)
+    # Embedding sizes, where the chosen embedding has them (a composite passes `options` to its parts).
+    options = p.get("input_emb.options")
+    nodes = ["input_emb", "query"] + ([f"input_emb.options.{k}" for k in options] if isinstance(options, DictConfig)
+                                      else [])
+    for node in nodes:
+        p.integer(f"{node}.num_bands", 0)
+        p.number(f"{node}.max_freq", 0, above=True, optional=True, why=" (null: the Nyquist frequency)")
+        p.integer(f"{node}.num_depths", 1)
+        p.integer(f"{node}.dim", 1)
+        low = p.number(f"{node}.depth_min", 0, above=True)
+        high = p.number(f"{node}.depth_max")
+        if low is not None and high is not None and high <= low:
+            p.add(f"{node}.depth_max", high, f"must be > {node}.depth_min={low}")
+
+
+def _check_data(p: Problems) -> None:
+    simscenes = str(p.get("data._target_")).endswith("SimScenesDataModule")
+    tasks = p.get("data.tasks")
+    if tasks is not _ABSENT and (not isinstance(tasks, ListConfig) or not tasks or any(t not in TASKS for t in tasks)
+                                 or len(set(tasks)) != len(tasks)):
+        p.add("data.tasks", tasks, f"must be a non-empty list of distinct tasks from {list(TASKS)}")
+    size = p.get("data.image_size")
+    if size is not _ABSENT:
+        hw = list(size) if isinstance(size, ListConfig) else None
+        if hw is None or len(hw) != 2 or not all(is_int(v) and v > 0 for v in hw):
+            p.add("data.image_size", size, "must be [H, W], two integers >= 1")
+        elif simscenes and any(v % ENCODER_STRIDE for v in hw):
+            p.add("data.image_size", size, f"must be multiples of the encoder stride {ENCODER_STRIDE} for SimScenes")
+        elif simscenes and hw[0] > round(NUSCENES_IMAGE_HW[0] * hw[1] / NUSCENES_IMAGE_HW[1]):
+            p.add("data.image_size", size, f"H must be <= {round(NUSCENES_IMAGE_HW[0] * hw[1] / NUSCENES_IMAGE_HW[1])} "
+                  f"for W={hw[1]} (a {NUSCENES_IMAGE_HW[0]} x {NUSCENES_IMAGE_HW[1]} frame resized to width W)")
+    batch = p.integer("data.batch_size", 1)
+    p.integer("data.val_batch_size", 1, optional=True, why=" (null: data.batch_size)")
+    p.integer("data.num_workers", 0)
+    p.integer("data.render_processes", 1, optional=True, why=" (null: every core)")
+    p.integer("data.min_visibility", 1, 4, why=" (a nuScenes visibility token)")
+    p.integer("data.seed", 0, MAX_SEED)
+    p.number("data.jitter_rotation_deg", 0)
+    p.number("data.jitter_translation_cm", 0)
+    train = p.integer("data.num_train", 1)
+    if train is not None and batch is not None and train < batch:
+        p.add("data.num_train", train, f"must be >= data.batch_size={batch} (the last incomplete training batch "
+              "is dropped, so no step would run)")
+    p.integer("data.num_val", 1, why=" (without validation no best checkpoint is chosen and nothing is tested)")
+    test = p.integer("data.num_test", 0)
+    if test == 0 and p.get("run_test") is True:
+        p.add("data.num_test", test, "must be >= 1 when run_test=true (or set run_test=false)")
+
+
+def _check_optim(p: Problems) -> None:
+    p.number("optim.lr", 0, above=True)
+    p.number("optim.weight_decay", 0)
+    p.number("optim.pos_weight", 0, above=True, why=" (BCE weight of the positive cells)")
+    p.choice("scheduler.name", SCHEDULERS)
+    p.integer("scheduler.step_size_epochs", 1)
+    p.number("scheduler.gamma", 0, above=True, high=1.0, why=" (the step scheduler's decay factor)")
+
+
+def _check_trainer(p: Problems) -> int | None:
+    """Checks the trainer's counts; returns trainer.max_steps when valid."""
+    max_steps = p.integer("trainer.max_steps", 1, also=(-1,), why=" (-1: bounded by max_epochs)")
+    max_epochs = p.integer("trainer.max_epochs", 1, also=(-1,), optional=True)
+    if max_steps == -1 and max_epochs == -1 and not p.get("max_minutes"):
+        p.add("trainer.max_epochs", max_epochs, "with trainer.max_steps=-1 and no max_minutes the run never "
+              "ends: set one of them")
+    devices = p.get("trainer.devices")
+    if is_int(devices) and devices < 1 and devices != -1:
+        p.add("trainer.devices", devices, "must be an integer >= 1 (or -1: every device, or a list of ids)")
+    p.integer("trainer.log_every_n_steps", 1)
+    p.integer("trainer.check_val_every_n_epoch", 1, optional=True)
+    p.integer("trainer.num_sanity_val_steps", 0, also=(-1,))
+    p.number("trainer.gradient_clip_val", 0, optional=True, why=" (null: no clipping)")
+    for key in ("trainer.limit_train_batches", "trainer.limit_val_batches", "trainer.limit_test_batches",
+                "trainer.val_check_interval"):
+        value = p.get(key)
+        if value is _ABSENT or value is None:
+            continue
+        if is_int(value) and value >= 1 or isinstance(value, float) and 0.0 < value <= 1.0:
+            continue
+        p.add(key, value, "must be an integer >= 1 (batches), a fraction in (0, 1], or null"
+              + (" (no validation: no best checkpoint)" if "val" in key else ""))
+    return max_steps
+
+
+def _check_distance_bands(p: Problems, grid_shape) -> None:
+    key = "metrics.distance_bands"
+    bands = p.get(key)
+    if bands is _ABSENT:
+        return
+    allowed = "must be a list of [lo, hi] pairs (metres) with 0 <= lo < hi, in increasing order without overlap"
+    if not isinstance(bands, ListConfig):
+        p.add(key, bands, allowed)
+        return
+    previous_hi = 0.0
+    # The farthest grid corner: a band starting beyond it holds no cell (its IoU would be NaN).
+    corners = [p.get(f"grid.{k}") for k in ("x_min", "x_max", "y_min", "y_max")]
+    reach = max(math.hypot(x, y) for x in corners[:2] for y in corners[2:]) if grid_shape else None
+    for i, band in enumerate(bands):
+        pair = list(band) if isinstance(band, ListConfig) else None
+        if pair is None or len(pair) != 2 or not all(is_number(v) for v in pair) or not 0 <= pair[0] < pair[1]:
+            p.add(f"{key}[{i}]", band, allowed)
+            return
+        if pair[0] < previous_hi:
+            p.add(f"{key}[{i}]", band, f"{allowed} (it starts before the previous band ends at {previous_hi})")
+            return
+        if reach is not None and pair[0] >= reach:
+            p.add(f"{key}[{i}]", band, f"must start inside the grid (its farthest corner is {reach:.1f} m away)")
+        previous_hi = pair[1]
+
+
+# ----------------------------------------------------------------------------- eval
+
+
+def check_eval_overrides(eval_cfg: DictConfig, checkpoint_cfg) -> None:
+    """Refuse keys given to eval that are not eval's own and differ from the checkpoint's config.
+
+    eval builds the model the checkpoint was trained with, so `+input_emb=...` or
+    `+latents.N=...` cannot change it; a value equal to the checkpoint's is accepted.
+    """
+    given = OmegaConf.to_container(eval_cfg, resolve=False)
+    recorded = checkpoint_cfg if isinstance(checkpoint_cfg, dict) else OmegaConf.to_container(checkpoint_cfg)
+    problems = []
+    for top in sorted(k for k in given if k not in EVAL_KEYS):
+        for key, value in _flatten(given[top], top):
+            stored = _lookup(recorded, key)
+            if stored is _ABSENT:
+                problems.append(f"{key}={show(value)}: the checkpoint's config has no such key")
+            elif stored != value:
+                problems.append(f"{key}={show(value)}: the checkpoint was trained with {key}={show(stored)}")
+    if problems:
+        raise ConfigError(
+            "eval builds the model stored in the checkpoint, so these overrides would be ignored; drop them "
+            f"(eval takes {', '.join(k for k in EVAL_KEYS if k != 'hydra')}):\n  " + "\n  ".join(problems)
+        )
+
+
+def _flatten(value, prefix: str):
+    """(dotted key, leaf value) pairs of a nested dict."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield from _flatten(v, f"{prefix}.{k}")
+    else:
+        yield prefix, value
+
+
+def _lookup(tree: dict, key: str):
+    """tree["a"]["b"] for key "a.b", or _ABSENT."""
+    for part in key.split("."):
+        if not isinstance(tree, dict) or part not in tree:
+            return _ABSENT
+        tree = tree[part]
+    return tree
+
+
+def checkpoint_identity(path, ckpt: dict) -> dict:
+    """What eval's metrics.json records of the checkpoint it evaluated: its file's sha256 and model config."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    config = ckpt.get("lara_config") or {}
+    return {
+        "checkpoint_sha256": digest.hexdigest(),
+        "checkpoint_model": {k: config[k] for k in MODEL_KEYS if k in config},
+        "checkpoint_choices": ckpt.get("lara_choices"),
+    }

@@ -1,0 +1,191 @@
+"""lara.config_checks: bad sizes are refused before anything is built, and eval keeps to the checkpoint."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+from conftest import CONF, REPO, compose
+from lara.config_checks import ConfigError, check_eval_overrides, checkpoint_identity, config_problems, validate_config
+
+PYTHON = sys.executable
+ENV = {**os.environ, "PYTHONPATH": str(REPO / "src"), "WANDB_MODE": "disabled"}
+
+# (override on top of experiment=tiny, the start of the line that names it). The tiny config has
+# latents.M=32, decoder.query_dim=32 and a 20 x 20 grid at 1 m.
+REFUSED = [
+    ("latents.N=0", "latents.N=0: must be an integer >= 1"),
+    ("latents.N=-4", "latents.N=-4: must be an integer >= 1"),
+    ("latents.N=2.5", "latents.N=2.5: must be an integer >= 1"),
+    ("latents.M=0", "latents.M=0: must be an integer >= 1"),
+    ("latents.L=-1", "latents.L=-1: must be an integer >= 0"),
+    ("latents.cross_heads=0", "latents.cross_heads=0: must be an integer >= 1"),
+    ("latents.self_heads=3", "latents.self_heads=3: must divide latents.M=32"),
+    ("latents.cross_heads=5", "latents.cross_heads=5: must divide latents.M=32"),
+    ("decoder.heads=3", "decoder.heads=3: must divide decoder.query_dim=32"),
+    ("latents.init_std=-1", "latents.init_std=-1: must be a finite number >= 0"),
+    ("latents.mlp_ratio=0", "latents.mlp_ratio=0: must be a finite number > 0"),
+    ("embed_dim=0", "embed_dim=0: must be an integer >= 1"),
+    ("decoder.query_dim=0", "decoder.query_dim=0: must be an integer >= 1"),
+    ("decoder.bev_cnn_width=0", "decoder.bev_cnn_width=0: must be an integer >= 1"),
+    ("decoder.query_downsample=3", "decoder.query_downsample=3: must divide the grid's 20 x 20 cells"),
+    ("decoder.query_downsample=0", "decoder.query_downsample=0: must be an integer >= 1"),
+    ("azimuth_bias.fade_steps=-5", "azimuth_bias.fade_steps=-5: must be an integer >= 0"),
+    ("encoder.out_channels=0", "encoder.out_channels=0: must be an integer >= 1"),
+    ("input_emb=fourier input_emb.num_bands=-1", "input_emb.num_bands=-1: must be an integer >= 0"),
+    ("input_emb=petr input_emb.num_depths=0", "input_emb.num_depths=0: must be an integer >= 1"),
+    ("input_emb=petr input_emb.depth_max=0.5", "input_emb.depth_max=0.5: must be > input_emb.depth_min=1.0"),
+    ("input_emb=cam_idx_fourier input_emb.options.fourier.num_bands=-2",
+     "input_emb.options.fourier.num_bands=-2: must be an integer >= 0"),
+    ("query=learned query.dim=0", "query.dim=0: must be an integer >= 1"),
+    ("data.image_size=[30,64]", "data.image_size=[30, 64]: must be multiples of the encoder stride 8"),
+    ("data.image_size=[64,64]", "data.image_size=[64, 64]: H must be <= 36 for W=64"),
+    ("data.image_size=[32]", "data.image_size=[32]: must be [H, W]"),
+    ("grid.resolution=0", "grid.resolution=0: must be a finite number > 0"),
+    ("grid.resolution=0.3", "grid.resolution=0.3: must divide the grid's extents into whole cells (x: 20.0 m"),
+    ("grid.x_max=-20", "grid.x_max=-20.0: must be > grid.x_min=-10.0"),
+    ("data.batch_size=0", "data.batch_size=0: must be an integer >= 1"),
+    ("data.val_batch_size=-1", "data.val_batch_size=-1: must be an integer >= 1"),
+    ("data.num_workers=-1", "data.num_workers=-1: must be an integer >= 0"),
+    ("data.num_train=0", "data.num_train=0: must be an integer >= 1"),
+    ("data.num_train=1", "data.num_train=1: must be >= data.batch_size=2"),
+    ("data.num_val=0", "data.num_val=0: must be an integer >= 1 (without validation no best checkpoint"),
+    ("data.num_test=0", "data.num_test=0: must be >= 1 when run_test=true"),
+    ("data.min_visibility=5", "data.min_visibility=5: must be an integer in [1, 4]"),
+    ("data.tasks=[cars]", "data.tasks=['cars']: must be a non-empty list of distinct tasks"),
+    ("optim.lr=-1", "optim.lr=-1: must be a finite number > 0"),
+    ("optim.lr=0", "optim.lr=0: must be a finite number > 0"),
+    ("optim.lr=nan", "optim.lr=nan: must be a finite number > 0"),
+    ("optim.weight_decay=-0.1", "optim.weight_decay=-0.1: must be a finite number >= 0"),
+    ("optim.pos_weight=0", "optim.pos_weight=0: must be a finite number > 0"),
+    ("scheduler.name=linear", "scheduler.name='linear': must be one of constant, step, cosine"),
+    ("scheduler.warmup_steps=-1", "scheduler.warmup_steps=-1: must be an integer >= 0"),
+    ("scheduler.warmup_steps=4", "scheduler.warmup_steps=4: must be < trainer.max_steps=4"),
+    ("scheduler.gamma=0", "scheduler.gamma=0: must be a finite number > 0 and <= 1.0"),
+    ("trainer.max_steps=0", "trainer.max_steps=0: must be an integer >= 1 (or -1)"),
+    ("trainer.max_epochs=0", "trainer.max_epochs=0: must be an integer >= 1 (or -1 or null)"),
+    ("trainer.max_steps=-1 trainer.max_epochs=-1 max_minutes=null", "trainer.max_epochs=-1: with trainer.max_steps=-1"),
+    ("trainer.limit_val_batches=0", "trainer.limit_val_batches=0: must be an integer >= 1 (batches)"),
+    ("trainer.limit_train_batches=1.5", "trainer.limit_train_batches=1.5: must be an integer >= 1"),
+    ("trainer.devices=0", "trainer.devices=0: must be an integer >= 1"),
+    ("seed=abc", "seed='abc': must be an integer in [0, 4294967295]"),
+    ("seed=-1", "seed=-1: must be an integer in [0, 4294967295]"),
+    ("data.seed=1.5", "data.seed=1.5: must be an integer in [0, 4294967295]"),
+    ("max_minutes=-3", "max_minutes=-3: must be a finite number > 0 (or null)"),
+    ("callbacks.image_every_n_val=0", "callbacks.image_every_n_val=0: must be an integer >= 1"),
+    ("metrics.distance_bands=[[5,0]]", "metrics.distance_bands[0]=[5, 0]: must be a list of [lo, hi] pairs"),
+    ("metrics.distance_bands=[[-1,5]]", "metrics.distance_bands[0]=[-1, 5]: must be a list of [lo, hi] pairs"),
+    ("metrics.distance_bands=[[0,10,20]]", "metrics.distance_bands[0]=[0, 10, 20]: must be a list of [lo, hi]"),
+    ("metrics.distance_bands=[[0,10],[5,15]]", "metrics.distance_bands[1]=[5, 15]: must be a list of [lo, hi] pairs"),
+    ("metrics.distance_bands=[[0,10],[20,30]]", "metrics.distance_bands[1]=[20, 30]: must start inside the grid"),
+    ("metrics.distance_bands=5", "metrics.distance_bands=5: must be a list of [lo, hi] pairs"),
+]
+
+
+@pytest.mark.parametrize("overrides,line", REFUSED, ids=[o for o, _ in REFUSED])
+def test_each_refused_value_is_named_with_what_is_allowed(overrides, line):
+    problems = config_problems(compose(["experiment=tiny", *overrides.split()]))
+    assert any(p.startswith(line) for p in problems), problems
+    assert len(problems) == 1, problems  # one bad value, one line: no knock-on complaints
+
+
+def test_every_problem_is_listed_at_once():
+    cfg = compose(["experiment=tiny", "latents.N=0", "seed=abc", "optim.lr=-1", "data.num_val=0"])
+    with pytest.raises(ConfigError) as err:
+        validate_config(cfg)
+    lines = str(err.value).splitlines()
+    assert lines[0].startswith("4 config values cannot make a run")
+    assert [line.split("=")[0].strip() for line in lines[1:]] == ["seed", "latents.N", "data.num_val", "optim.lr"]
+
+
+def sweep_points(path: Path) -> list[list[str]]:
+    """Every value of every swept key once: the first point, then one point per other value."""
+    params = OmegaConf.load(path).hydra.sweeper.params
+    grid = {k: [v.strip() for v in str(values).split(",")] for k, values in params.items()}
+    first = {k: values[0] for k, values in grid.items()}
+    points = [first] + [{**first, k: v} for k, values in grid.items() for v in values[1:]]
+    return [[f"sweep={path.stem}", *(f"{k}={v}" for k, v in point.items())] for point in points]
+
+
+SHIPPED = (
+    [[]]
+    + [[f"experiment={p.stem}"] for p in sorted((CONF / "experiment").glob("*.yaml"))]
+    + [[f"trainability={p.stem}"] for p in sorted((CONF / "trainability").glob("*.yaml"))]
+    + [[f"input_emb={p.stem}"] for p in sorted((CONF / "input_emb").glob("*.yaml"))]
+    + [[f"query={p.stem}"] for p in sorted((CONF / "query").glob("*.yaml"))]
+    + [[f"grid={p.stem}"] for p in sorted((CONF / "grid").glob("*.yaml"))]
+    + [["data=nuscenes", f"trainer={p.stem}"] for p in sorted((CONF / "trainer").glob("*.yaml"))]
+    + [point for p in sorted((CONF / "sweep").glob("*.yaml")) for point in sweep_points(p)]
+)
+
+
+@pytest.mark.parametrize("overrides", SHIPPED, ids=lambda o: " ".join(o) or "default")
+def test_every_shipped_config_and_sweep_point_passes(overrides):
+    assert config_problems(compose(overrides)) == []
+
+
+def test_the_checks_import_no_torch():
+    code = "import sys, lara.config_checks; print(sorted(m for m in ('torch', 'lightning') if m in sys.modules))"
+    out = subprocess.run([PYTHON, "-c", code], env=ENV, capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_train_cli_refuses_a_bad_size_in_seconds(tmp_path):
+    start = time.time()
+    p = subprocess.run([PYTHON, str(REPO / "src" / "train.py"), "latents.N=0", f"hydra.run.dir={tmp_path / 'run'}"],
+                       cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=120)
+    elapsed = time.time() - start
+    assert p.returncode != 0
+    assert "latents.N=0: must be an integer >= 1 (number of latents)" in p.stderr
+    assert not (tmp_path / "run" / "metrics.json").exists()
+    assert not (tmp_path / ".cache").exists()  # no SimScenes split was rendered
+    assert elapsed < 30, f"took {elapsed:.1f} s"  # measured 1.6 s; the limit allows for a busy machine
+
+
+# ----------------------------------------------------------------------------- eval
+
+
+def tiny_checkpoint_config() -> dict:
+    cfg = compose(["experiment=tiny", "input_emb=fourier"])
+    cfg.data.cache_dir = None  # resolving the default needs Hydra's runtime
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def eval_config(*overrides):
+    return compose(["ckpt_path=x.ckpt", *overrides], config_name="eval")
+
+
+def test_eval_accepts_its_own_keys_and_values_equal_to_the_checkpoints():
+    check_eval_overrides(eval_config("split=val", "eval.extrinsic_noise_deg=1.0", "grid=cpu"), tiny_checkpoint_config())
+    check_eval_overrides(eval_config("+input_emb=fourier", "+latents.N=8"), tiny_checkpoint_config())
+
+
+def test_eval_refuses_model_choices_that_differ_from_the_checkpoints():
+    with pytest.raises(ConfigError) as err:
+        check_eval_overrides(eval_config("+input_emb=rays", "+latents.N=64", "+latents.typo=1"), tiny_checkpoint_config())
+    message = str(err.value)
+    assert ("input_emb._target_='lara.embeddings.input.RayEmbedding': the checkpoint was trained with "
+            "input_emb._target_='lara.embeddings.input.FourierEmbedding'") in message
+    assert "latents.N=64: the checkpoint was trained with latents.N=8" in message
+    assert "latents.typo=1: the checkpoint's config has no such key" in message
+
+
+def test_checkpoint_identity_is_the_files_hash_and_model_config(tmp_path):
+    path = tmp_path / "x.ckpt"
+    path.write_bytes(b"not really a checkpoint, but hashed all the same" * 50_000)  # > one 1 MiB read block
+    config = tiny_checkpoint_config()
+    ident = checkpoint_identity(path, {"lara_config": config, "lara_choices": {"input_emb": "fourier"}})
+    assert ident["checkpoint_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert ident["checkpoint_model"]["latents"]["N"] == 8
+    assert ident["checkpoint_model"]["input_emb"]["_target_"].endswith("FourierEmbedding")
+    assert "optim" not in ident["checkpoint_model"] and "data" not in ident["checkpoint_model"]
+    assert ident["checkpoint_choices"] == {"input_emb": "fourier"}
+    json.dumps(ident)  # it goes into metrics.json
