@@ -14,5 +14,8 @@ eval:
   noise_seed: 0
 
 hydra:
+  callbacks:
+    output_dir_check:    # an unwritable output dir is named in one line
+      _target_: lara.config_checks.OutputDirCheck
   run:
     dir: outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S_%f}

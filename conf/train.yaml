@@ -61,6 +61,9 @@ callbacks:
   image_every_n_val: 2     # log a cameras + GT + prediction image every n validations (W&B)
 
 hydra:
+  callbacks:
+    output_dir_check:    # an unwritable output dir is named in one line
+      _target_: lara.config_checks.OutputDirCheck
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S_%f}
   sweep:

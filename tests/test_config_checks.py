@@ -189,3 +189,56 @@ def test_checkpoint_identity_is_the_files_hash_and_model_config(tmp_path):
     assert "optim" not in ident["checkpoint_model"] and "data" not in ident["checkpoint_model"]
     assert ident["checkpoint_choices"] == {"input_emb": "fourier"}
     json.dumps(ident)  # it goes into metrics.json
+
+
+def cli(script: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([PYTHON, str(REPO / "src" / script), *args], cwd=cwd, env=ENV, capture_output=True,
+                          text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A finished tiny training run (fourier input embedding): its dir."""
+    root = tmp_path_factory.mktemp("tiny_run")
+    p = cli("train.py", "experiment=tiny", "input_emb=fourier", "run_test=false", "hydra.run.dir=run", cwd=root)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return root / "run"
+
+
+def test_eval_cli_refuses_another_input_embedding_than_the_checkpoints(tiny_run, tmp_path):
+    ckpt = tiny_run / "checkpoints" / "last.ckpt"
+    p = cli("eval.py", f"ckpt_path={ckpt}", "+input_emb=rays", "hydra.run.dir=ev", cwd=tmp_path)
+    assert p.returncode != 0
+    assert ("input_emb._target_='lara.embeddings.input.RayEmbedding': the checkpoint was trained with "
+            "input_emb._target_='lara.embeddings.input.FourierEmbedding'") in p.stderr
+    assert not (tmp_path / "ev" / "metrics.json").exists()
+
+
+def test_eval_metrics_record_the_checkpoints_hash_and_model(tiny_run, tmp_path):
+    ckpt = tiny_run / "checkpoints" / "last.ckpt"
+    p = cli("eval.py", f"ckpt_path={ckpt}", "split=val", "+input_emb=fourier", "hydra.run.dir=ev", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    record = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert record["checkpoint_sha256"] == hashlib.sha256(ckpt.read_bytes()).hexdigest()
+    assert record["checkpoint_model"]["input_emb"]["_target_"] == "lara.embeddings.input.FourierEmbedding"
+    assert record["checkpoint_model"]["latents"]["N"] == 8
+    assert record["checkpoint_choices"]["input_emb"] == "fourier"
+
+
+@pytest.mark.parametrize("script", ["train.py", "eval.py"])
+def test_an_output_dir_that_cannot_be_created_is_named_in_one_line(script, tmp_path):
+    (tmp_path / "a_file").write_text("")
+    run_dir = tmp_path / "a_file" / "run"
+    p = cli(script, "experiment=tiny" if script == "train.py" else "ckpt_path=x.ckpt", f"hydra.run.dir={run_dir}",
+            cwd=tmp_path)
+    assert p.returncode == 1
+    assert p.stderr.strip() == f"error: hydra.run.dir={run_dir}: cannot create it, {tmp_path / 'a_file'} is a file"
+
+
+def test_the_write_check_leaves_nothing_behind(tmp_path):
+    from lara.config_checks import check_writable_dir
+
+    check_writable_dir("hydra.run.dir", tmp_path / "new" / "run")
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ConfigError, match=r"hydra.sweep.dir=/proc/lara/x: cannot write in /proc"):
+        check_writable_dir("hydra.sweep.dir", "/proc/lara/x")

@@ -14,8 +14,11 @@ from __future__ import annotations
 
 import hashlib
 import math
+import tempfile
 from pathlib import Path
 
+from hydra.errors import CompactHydraException
+from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 # Lightning's seed_everything accepts numpy's uint32 seeds only.
@@ -35,8 +38,11 @@ EVAL_KEYS = ("ckpt_path", "split", "eval", "trainer", "data", "grid", "hydra")
 _ABSENT = object()
 
 
-class ConfigError(ValueError):
-    """A config that cannot make a run; the message lists every problem, one per line."""
+class ConfigError(ValueError, CompactHydraException):
+    """A config that cannot make a run; the message lists every problem, one per line.
+
+    Hydra prints a CompactHydraException's message alone, without a traceback.
+    """
 
 
 def show(value) -> str:
@@ -294,6 +300,49 @@ def _check_distance_bands(p: Problems, grid_shape) -> None:
         if reach is not None and pair[0] >= reach:
             p.add(f"{key}[{i}]", band, f"must start inside the grid (its farthest corner is {reach:.1f} m away)")
         previous_hi = pair[1]
+
+
+# ----------------------------------------------------------------------------- output dir
+
+
+def check_writable_dir(key: str, path) -> None:
+    """Raise ConfigError naming `key` and `path` unless the folder can be created and written.
+
+    It tries a scratch folder in the nearest existing ancestor (removed at once): permission bits
+    alone do not tell (root passes them; /proc or a read-only mount refuse root too).
+    """
+    path = Path(str(path)).expanduser().absolute()
+    ancestor = path
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise ConfigError(f"{key}={path}: cannot create it, {ancestor} is a file")
+    try:
+        Path(tempfile.mkdtemp(prefix=".lara-write-check-", dir=ancestor)).rmdir()
+    except OSError as err:
+        raise ConfigError(f"{key}={path}: cannot write in {ancestor} ({err.strerror})") from None
+
+
+class OutputDirCheck(Callback):
+    """Hydra callback (hydra.callbacks in conf/train.yaml, conf/eval.yaml): an output dir that cannot be
+    written is named in one line before Hydra tries to create it.
+
+    Hydra turns a callback's exceptions into warnings and goes on, so the error leaves as SystemExit
+    (its message printed, exit status 1).
+    """
+
+    def on_run_start(self, config: DictConfig, **kwargs) -> None:
+        self._check("hydra.run.dir", config.hydra.run.dir)
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        self._check("hydra.sweep.dir", config.hydra.sweep.dir)
+
+    @staticmethod
+    def _check(key: str, path) -> None:
+        try:
+            check_writable_dir(key, path)
+        except ConfigError as err:
+            raise SystemExit(f"error: {err}") from None
 
 
 # ----------------------------------------------------------------------------- eval

@@ -23,6 +23,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
+from lara.config_checks import check_eval_overrides, checkpoint_identity
 from lara.training.build import build_datamodule, build_logger, build_module, trainer_kwargs
 from lara.training.callbacks import BevExampleImages
 
@@ -302,6 +303,7 @@ def evaluate_checkpoint(
     noise_seed: int = 0,
     quiet: bool = False,
     output_dir=None,
+    checkpoint: dict | None = None,
 ) -> dict | None:
     """Metrics of a checkpoint on a split (fractions, keys like "test/iou").
 
@@ -310,12 +312,13 @@ def evaluate_checkpoint(
     keys of that data config. `drop_cameras` / `extrinsic_noise_deg` change the rig the model is
     shown (lara.training.perturb.PerturbedRig). `quiet` hides Lightning's progress bar and banners.
     Nothing is written (no logger, no checkpoints); `output_dir` is only Lightning's root dir.
+    `checkpoint`: the file's content when the caller has already loaded it (it is read once).
     """
     from lara.training.perturb import PerturbedRig, kept_camera_indices
 
     if split not in ("val", "test"):
         raise ValueError(f"split must be val or test, got {split!r}")
-    ckpt_path, ckpt = load_checkpoint(ckpt_path)  # read once: checked and used
+    ckpt_path, ckpt = (Path(ckpt_path), checkpoint) if checkpoint is not None else load_checkpoint(ckpt_path)
     train_cfg = ckpt.get("lara_config")
     if not train_cfg:
         raise ValueError(f"ckpt_path: {ckpt_path} has no lara_config (not written by src/train.py)")
@@ -362,8 +365,11 @@ def evaluate(cfg: DictConfig) -> dict:
     output_dir.mkdir(parents=True, exist_ok=True)
     drop, noise = list(cfg.eval.drop_cameras), float(cfg.eval.extrinsic_noise_deg)
     start = time.time()
+    ckpt_path, ckpt = load_checkpoint(cfg.ckpt_path)
+    check_eval_overrides(cfg, ckpt.get("lara_config") or {})
     values = evaluate_checkpoint(
-        cfg.ckpt_path,
+        ckpt_path,
+        checkpoint=ckpt,
         trainer_cfg=cfg.trainer,
         split=cfg.split,
         data=cfg.get("data"),
@@ -373,10 +379,10 @@ def evaluate(cfg: DictConfig) -> dict:
         noise_seed=cfg.eval.noise_seed,
         output_dir=output_dir,
     )
-    ckpt_path = Path(str(cfg.ckpt_path)).expanduser()
     record = {
         "status": "ok",
         "checkpoint": str(ckpt_path),
+        **checkpoint_identity(ckpt_path, ckpt),
         "split": cfg.split,
         "overrides": overrides,
         "drop_cameras": drop,
