@@ -45,13 +45,15 @@ def test_any_setting_that_changes_the_output_changes_the_cache_key(tmp_path, cha
     assert cached(tmp_path, **change).cache_path() != cached(tmp_path).cache_path()
 
 
-def test_a_cache_with_the_wrong_sample_count_is_refused(tmp_path):
+def test_a_cache_whose_arrays_disagree_with_its_record_is_rendered_again(tmp_path, caplog):
     ds = cached(tmp_path)
     path = ds.prepare()
     arrays = dict(np.load(path))
-    np.savez(path, **{k: v[:2] for k, v in arrays.items()})
-    with pytest.raises(ValueError, match="holds 2 samples, expected 3"):
-        cached(tmp_path).load()
+    np.savez(path, **{k: v if k == "meta" else v[:2] for k, v in arrays.items()})
+    with caplog.at_level("WARNING"):
+        cache = cached(tmp_path).load()
+    assert f"SimScenes cache {path} is damaged" in caplog.text and "its record says 3" in caplog.text
+    assert len(cache["tokens"]) == 3
 
 
 def test_datamodule_from_the_hydra_config(tmp_path):

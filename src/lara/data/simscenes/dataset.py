@@ -9,14 +9,24 @@ Two modes:
 - cache_dir=path: the whole split is rendered once (in parallel, with a progress bar) into
   `<cache_dir>/<split>-<key>.npz`, then read into memory. The key hashes every option that
   changes the output plus RENDER_VERSION, so a cache made with other settings is never reused.
+
+A cache file records what it holds (its `meta` entry: CACHE_FORMAT, split, settings key, sample
+count) and is checked whenever it is read: a damaged file (truncated, bit-flipped: zip's CRC-32
+catches flipped data) is named and rendered again, a file of another split or settings under
+this name is refused. Runs that start together on an empty cache render it once: the renderer
+holds an flock on `<file>.lock` and the others wait for it, then read its file.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
+import logging
 import multiprocessing
 import os
+import zipfile
+from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
 
@@ -34,9 +44,22 @@ from lara.geometry import BevGrid, resize_crop_for
 
 # Bump whenever the renderer, the layout generator or the labels change what they produce.
 RENDER_VERSION = 2
+# Bump whenever the arrays a cache file holds, or its meta record, change.
+CACHE_FORMAT = 1
+CACHE_ARRAYS = ("images", "intrinsics", "cam_to_ego", "bev", "visibility", "tokens")
 SPLITS = {"train": 0, "val": 1, "test": 2}
 STRIDE = 8  # the image encoder's output stride: image sizes must be multiples of it
 CPU_GRID = BevGrid(-25.0, 25.0, -25.0, 25.0, 0.5)  # conf/grid/cpu.yaml
+
+log = logging.getLogger(__name__)
+
+
+class CacheMismatchError(ValueError):
+    """A readable cache file that holds another split, other settings or another sample count."""
+
+
+class DamagedCacheError(ValueError):
+    """A cache file that cannot be read whole, or whose arrays disagree with its meta record."""
 
 
 class SimScenes(Dataset):
@@ -230,14 +253,72 @@ class SimScenes(Dataset):
             out["tokens"].append(d["token"])
         return {k: np.stack(v) if k != "tokens" else np.asarray(v) for k, v in out.items()}
 
+    def meta(self) -> dict:
+        """What a cache file of this split records about itself (checked when it is read)."""
+        return {"format": CACHE_FORMAT, "split": self.split, "settings_key": self.cache_key(),
+                "count": self.num_samples}
+
     def prepare(self) -> Path:
-        """Render the split into the cache unless a cache with these exact settings exists."""
-        path = self.cache_path()
-        if path is None:
-            raise ValueError("prepare() needs a cache_dir")
-        if path.exists():
-            return path
-        path.parent.mkdir(parents=True, exist_ok=True)
+        """Render the split into the cache unless a valid file with these exact settings exists."""
+        self.load()
+        return self.cache_path()
+
+    def load(self) -> dict:
+        """The cached split in memory: read and checked, rendered first when missing or damaged."""
+        if self._cache is None:
+            path = self.cache_path()
+            if path is None:
+                raise ValueError("prepare() / load() need a cache_dir")
+            # Files appear by an atomic rename, so reading without the lock sees a whole file or none.
+            cache = self._read_checked(path, warn=True)
+            if cache is None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                with _file_lock(path.with_name(path.name + ".lock")):
+                    cache = self._read_checked(path, warn=False)  # another run may have rendered it meanwhile
+                    if cache is None:
+                        self._render_into(path)
+                        cache = self._read_checked(path, warn=False)
+                if cache is None:
+                    raise DamagedCacheError(f"SimScenes cache {path} was just rendered but cannot be read back")
+            self._cache = cache
+        return self._cache
+
+    def _read_checked(self, path: Path, warn: bool) -> dict | None:
+        """The arrays of a valid cache file; None when it is missing or damaged (to be rendered again).
+
+        Raises CacheMismatchError for a readable file of another split, settings or count: it was
+        copied or renamed, and rendering over it would hide that.
+        """
+        if not path.exists():
+            return None
+        try:
+            cache = _read_cache_file(path)
+            if "meta" not in cache:
+                raise DamagedCacheError(f"no record of what it holds (written before cache format {CACHE_FORMAT})")
+            meta = json.loads(str(cache.pop("meta")))
+            if meta.get("format") != CACHE_FORMAT:
+                raise DamagedCacheError(f"cache format {meta.get('format')}, this code reads format {CACHE_FORMAT}")
+            lengths = {k: len(cache[k]) for k in CACHE_ARRAYS}
+            if set(lengths.values()) != {meta["count"]}:
+                raise DamagedCacheError(f"its arrays hold {lengths} samples, its record says {meta['count']}")
+        except (DamagedCacheError, zipfile.BadZipFile, OSError, EOFError, ValueError, KeyError) as err:
+            if warn:
+                log.warning("SimScenes cache %s is damaged or unreadable (%s: %s): rendering it again",
+                            path, type(err).__name__, err)
+            return None
+        want = self.meta()
+        if {k: meta.get(k) for k in want} != want:
+            raise CacheMismatchError(
+                f"SimScenes cache {path} holds split {meta['split']!r} with settings {meta['settings_key']} "
+                f"({meta['count']} samples), but this run needs split {want['split']!r} with settings "
+                f"{want['settings_key']} ({want['count']} samples): the file was copied or renamed. Delete it "
+                "(it is rendered again) or give it back its own name, "
+                f"{meta['split']}-{meta['settings_key']}.npz")
+        return cache
+
+    def _render_into(self, path: Path) -> None:
+        """Render the split and write it to `path` atomically (a damaged file there is replaced only now)."""
+        log.info("SimScenes %s: rendering %d samples into %s", self.split, self.num_samples, path)
         processes = self.render_processes or os.cpu_count() or 1
         chunks = [range(i, min(i + 16, self.num_samples)) for i in range(0, self.num_samples, 16)]
         from tqdm.auto import tqdm
@@ -268,26 +349,36 @@ class SimScenes(Dataset):
         bar.close()
         arrays = _concat(parts, self)
         tmp = path.with_name(path.name + f".tmp{os.getpid()}.npz")
-        np.savez(tmp, **arrays)
+        np.savez(tmp, meta=np.array(json.dumps(self.meta())), **arrays)
         os.replace(tmp, path)  # atomic: a half-written cache is never picked up
         path.with_suffix(".json").write_text(json.dumps(self.settings(), indent=1, default=list))
-        return path
-
-    def load(self) -> dict:
-        """The cached split in memory (rendered first if needed)."""
-        if self._cache is None:
-            path = self.prepare()
-            with np.load(path) as data:
-                cache = {k: data[k] for k in data.files}
-            if len(cache["tokens"]) != self.num_samples:
-                raise ValueError(f"cache {path} holds {len(cache['tokens'])} samples, expected {self.num_samples}")
-            self._cache = cache
-        return self._cache
 
     def _worker_state(self) -> dict:
         state = dict(self.__dict__)
         state["_cache"] = None
         return state
+
+
+def _read_cache_file(path: Path) -> dict:
+    """Every array of a cache file, read whole (so zip checks each one's CRC-32)."""
+    with np.load(path) as data:
+        return {k: data[k] for k in data.files}
+
+
+@contextmanager
+def _file_lock(path: Path):
+    """An exclusive flock on `path`, waited for. The kernel drops it when its process dies, so a
+    killed render never leaves a stale lock; the lock file itself stays (deleting it would race)."""
+    with open(path, "a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            log.info("waiting for %s: another process is rendering this SimScenes split", path)
+            fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def _concat(parts: list, ds: SimScenes) -> dict:
