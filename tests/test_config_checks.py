@@ -176,6 +176,15 @@ def test_eval_refuses_model_choices_that_differ_from_the_checkpoints():
             "input_emb._target_='lara.embeddings.input.FourierEmbedding'") in message
     assert "latents.N=64: the checkpoint was trained with latents.N=8" in message
     assert "latents.typo=1: the checkpoint's config has no such key" in message
+    assert len(message.splitlines()) == 4  # the header and one line per override
+
+
+def test_eval_names_only_the_class_of_another_embedding_not_its_options():
+    with pytest.raises(ConfigError) as err:
+        check_eval_overrides(eval_config("+input_emb=petr"), tiny_checkpoint_config())
+    assert [line.strip() for line in str(err.value).splitlines()[1:]] == [
+        "input_emb._target_='lara.embeddings.input.PetrEmbedding': the checkpoint was trained with "
+        "input_emb._target_='lara.embeddings.input.FourierEmbedding'"]
 
 
 def test_checkpoint_identity_is_the_files_hash_and_model_config(tmp_path):

@@ -358,7 +358,11 @@ def check_eval_overrides(eval_cfg: DictConfig, checkpoint_cfg) -> None:
     recorded = checkpoint_cfg if isinstance(checkpoint_cfg, dict) else OmegaConf.to_container(checkpoint_cfg)
     problems = []
     for top in sorted(k for k in given if k not in EVAL_KEYS):
-        for key, value in _flatten(given[top], top):
+        pairs = list(_flatten(given[top], top))
+        target = f"{top}._target_"
+        if any(key == target and _lookup(recorded, key) != value for key, value in pairs):
+            pairs = [(key, value) for key, value in pairs if key == target]  # another class: its options are noise
+        for key, value in pairs:
             stored = _lookup(recorded, key)
             if stored is _ABSENT:
                 problems.append(f"{key}={show(value)}: the checkpoint's config has no such key")
