@@ -85,7 +85,7 @@ class Problems:
         if low is not None and high is not None:
             rule = f"an integer in [{low}, {high}]"
         extras = [show(a) for a in also] + (["null"] if optional else [])
-        self.add(key, value, f"must be {rule}" + (f" (or {' or '.join(extras)})" if extras else "") + why)
+        self.add(key, value, f"must be {rule}" + (f", or {' or '.join(extras)}" if extras else "") + why)
         return None
 
     def number(self, key: str, low: float | None = None, *, above: bool = False, high: float | None = None,
@@ -101,7 +101,7 @@ class Problems:
         parts = [f"{'>' if above else '>='} {low}"] if low is not None else []
         parts += [f"<= {high}"] if high is not None else []
         rule = "a finite number" + (" " + " and ".join(parts) if parts else "")
-        self.add(key, value, f"must be {rule}" + (" (or null)" if optional else "") + why)
+        self.add(key, value, f"must be {rule}" + (", or null" if optional else "") + why)
         return None
 
     def boolean(self, key: str) -> None:
@@ -259,7 +259,7 @@ def _check_trainer(p: Problems) -> int | None:
               "ends: set one of them")
     devices = p.get("trainer.devices")
     if is_int(devices) and devices < 1 and devices != -1:
-        p.add("trainer.devices", devices, "must be an integer >= 1 (or -1: every device, or a list of ids)")
+        p.add("trainer.devices", devices, "must be an integer >= 1, or -1 (every device), or a list of ids")
     p.integer("trainer.log_every_n_steps", 1)
     p.integer("trainer.check_val_every_n_epoch", 1, optional=True)
     p.integer("trainer.num_sanity_val_steps", 0, also=(-1,))
