@@ -170,7 +170,8 @@ def test_eval_accepts_its_own_keys_and_values_equal_to_the_checkpoints():
 
 def test_eval_refuses_model_choices_that_differ_from_the_checkpoints():
     with pytest.raises(ConfigError) as err:
-        check_eval_overrides(eval_config("+input_emb=rays", "+latents.N=64", "+latents.typo=1"), tiny_checkpoint_config())
+        check_eval_overrides(eval_config("+input_emb=rays", "+latents.N=64", "+latents.typo=1"),
+                             tiny_checkpoint_config())
     message = str(err.value)
     assert ("input_emb._target_='lara.embeddings.input.RayEmbedding': the checkpoint was trained with "
             "input_emb._target_='lara.embeddings.input.FourierEmbedding'") in message

@@ -70,7 +70,8 @@ def test_a_bit_flipped_file_is_named_and_rendered_again(rendered, caplog):
     path.write_bytes(bytes(data))
     with caplog.at_level("WARNING"):
         again = cached(path.parent).load()
-    assert f"SimScenes cache {path} is damaged or unreadable (BadZipFile: Bad CRC-32 for file 'images.npy')" in caplog.text
+    crc = "BadZipFile: Bad CRC-32 for file 'images.npy'"
+    assert f"SimScenes cache {path} is damaged or unreadable ({crc})" in caplog.text
     assert_same(again, arrays)
 
 
@@ -90,7 +91,8 @@ def test_a_file_of_another_split_is_refused_naming_both(rendered):
     with pytest.raises(CacheMismatchError) as err:
         test.load()
     message = str(err.value)
-    assert f"SimScenes cache {test.cache_path()} holds split 'val' with settings {cached(path.parent).cache_key()}" in message
+    val_key = cached(path.parent).cache_key()
+    assert f"SimScenes cache {test.cache_path()} holds split 'val' with settings {val_key}" in message
     assert f"but this run needs split 'test' with settings {test.cache_key()}" in message
     assert test.cache_path().exists()  # refused, not rendered over
 
