@@ -140,3 +140,19 @@ def test_two_runs_starting_together_on_an_empty_cache_render_once(tmp_path):
     assert log.count("another process is rendering this SimScenes split") == 1, log  # the other one waited
     assert outputs[0].splitlines()[-1] == outputs[1].splitlines()[-1] == "last token simscenes-val-s0-000007"
     assert len(list((tmp_path / "cache").glob("*.npz"))) == 1
+
+
+def test_the_datamodule_reads_each_cache_file_once(tmp_path, monkeypatch):
+    from lara.data.simscenes import SimScenesDataModule
+    from lara.data.simscenes import dataset
+
+    dm = SimScenesDataModule(grid=GRID, image_size=(32, 64), num_train=2, num_val=2, num_test=2, batch_size=1,
+                             cache_dir=tmp_path, render_processes=1)
+    reads = []
+    real_read = dataset._read_cache_file
+    monkeypatch.setattr(dataset, "_read_cache_file", lambda path: reads.append(path.name) or real_read(path))
+    dm.prepare_data()  # renders, then reads each file back once to check it
+    dm.setup("fit")
+    dm.setup("test")
+    assert sorted(reads) == sorted(p.name for p in tmp_path.glob("*.npz")) and len(reads) == 3
+    assert len(dm.dataset("train")) == 2 and len(dm.dataset("test")) == 2

@@ -52,6 +52,7 @@ class SimScenesDataModule(BevDataModule):
         )
         for split in self.sizes:  # fail at construction, not after the first epoch
             self._make(split, 0)
+        self._prepared: dict[str, SimScenes] = {}  # split -> dataset prepare_data() has read
 
     def _make(self, split: str, num_samples: int | None = None) -> SimScenes:
         n = self.sizes[split] if num_samples is None else num_samples
@@ -61,11 +62,13 @@ class SimScenesDataModule(BevDataModule):
         if self.options["cache_dir"] is None:
             return
         for split in self.splits_in_use():
-            if self.sizes[split] > 0:
-                self._make(split).prepare()
+            if self.sizes[split] > 0 and split not in self.datasets:
+                # prepare() reads and checks the whole file: make_dataset() reuses what it read.
+                self._prepared[split] = self._make(split)
+                self._prepared[split].prepare()
 
     def make_dataset(self, split: str) -> SimScenes:
-        ds = self._make(split)
+        ds = self._prepared.pop(split) if split in self._prepared else self._make(split)
         if ds.cache_dir is not None and len(ds):
             ds.load()  # in the main process, before DataLoader workers fork
         return ds
