@@ -73,7 +73,7 @@ def test_reruns_into_a_finished_dir_lose_nothing(tmp_path):
     assert files() == first
 
     p = run_cli([*base, "existing_run=rerun", "seed=abc"], tmp_path, check=False)  # fails its checks
-    assert p.returncode != 0 and "seed must be an integer, got 'abc'" in p.stderr
+    assert p.returncode != 0 and "seed='abc': must be an integer" in p.stderr
     assert files() == first
 
     run_cli([*base, "existing_run=rerun"], tmp_path)

@@ -8,6 +8,7 @@ from pathlib import Path
 import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
+from lara.config_checks import check_eval_overrides, checkpoint_identity
 from lara.evaluation.rig import PerturbedRig, kept_camera_indices
 from lara.training.build import build_datamodule, build_module, trainer_kwargs
 from lara.training.callbacks import BevExampleImages
@@ -61,6 +62,7 @@ def evaluate_checkpoint(
     quiet: bool = False,
     output_dir=None,
     callbacks=(),
+    checkpoint: dict | None = None,
 ) -> dict | None:
     """Metrics of a checkpoint on a split (fractions, keys like "test/iou").
 
@@ -70,10 +72,11 @@ def evaluate_checkpoint(
     shown (lara.evaluation.rig.PerturbedRig). `quiet` hides Lightning's progress bar and banners.
     Nothing is written (no logger, no checkpoints) but what `callbacks` write (eval.py: a PNG of a
     prediction); `output_dir` is Lightning's root dir, where such callbacks write.
+    `checkpoint`: the file's content when the caller has already loaded it (it is read once).
     """
     if split not in ("val", "test"):
         raise ValueError(f"split must be val or test, got {split!r}")
-    ckpt_path, ckpt = load_checkpoint(ckpt_path)  # read once: checked and used
+    ckpt_path, ckpt = (Path(ckpt_path), checkpoint) if checkpoint is not None else load_checkpoint(ckpt_path)
     run_cfg = checkpoint_config(ckpt_path, ckpt, data=data, grid=grid, data_updates=data_updates)
     run_cfg.trainer = trainer_cfg
 
@@ -104,8 +107,11 @@ def evaluate(cfg: DictConfig) -> EvalRecord:
     output_dir.mkdir(parents=True, exist_ok=True)
     drop, noise = list(cfg.eval.drop_cameras), float(cfg.eval.extrinsic_noise_deg)
     start = time.time()
+    ckpt_path, ckpt = load_checkpoint(cfg.ckpt_path)
+    check_eval_overrides(cfg, ckpt.get("lara_config") or {})
     values = evaluate_checkpoint(
-        cfg.ckpt_path,
+        ckpt_path,
+        checkpoint=ckpt,
         trainer_cfg=cfg.trainer,
         split=cfg.split,
         data=cfg.get("data"),
@@ -116,9 +122,9 @@ def evaluate(cfg: DictConfig) -> EvalRecord:
         output_dir=output_dir,
         callbacks=[BevExampleImages()],  # the first sample's picture as a PNG in <output_dir>/bev_examples/
     )
-    ckpt_path = Path(str(cfg.ckpt_path)).expanduser()
     record = EvalRecord(
         checkpoint=str(ckpt_path),
+        **checkpoint_identity(ckpt_path, ckpt),
         split=cfg.split,
         values=values,
         overrides=overrides,

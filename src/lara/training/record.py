@@ -196,11 +196,18 @@ class EvalRecord:
     extrinsic_noise_deg: float = 0.0
     wall_time_s: float | None = None
     output_dir: str | None = None
+    # which model was evaluated (lara.config_checks.checkpoint_identity): the file's hash, the
+    # model part of its training config and its group choices
+    checkpoint_sha256: str | None = None
+    checkpoint_model: dict | None = None
+    checkpoint_choices: dict | None = None
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {
-            "status": self.status, "checkpoint": self.checkpoint, "split": self.split, "overrides": self.overrides,
+            "status": self.status, "checkpoint": self.checkpoint, "checkpoint_sha256": self.checkpoint_sha256,
+            "checkpoint_model": self.checkpoint_model, "checkpoint_choices": self.checkpoint_choices,
+            "split": self.split, "overrides": self.overrides,
             "drop_cameras": self.drop_cameras, "extrinsic_noise_deg": self.extrinsic_noise_deg,
             self.split: clean_metrics(self.values), "wall_time_s": self.wall_time_s, "output_dir": self.output_dir,
             **self.extra,

@@ -17,6 +17,7 @@ from pathlib import Path
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
+from lara.config_checks import validate_config
 from lara.training import resume
 from lara.training.checkpoints import check_checkpoint
 from lara.training.context import hydra_context
@@ -30,12 +31,10 @@ log = logging.getLogger(__name__)
 def _checked(cfg: DictConfig) -> Path | None:
     """Check the config before anything is built or written; returns the checked ckpt_path, if any.
 
-    The single call site for the config checks: lara.config_checks.validate_config(cfg) goes here.
+    The one place the config is checked for a run (src/train.py checks it before its imports too,
+    so a bad value fails in a second; this call covers the Python API and sweep points).
     """
-    try:
-        int(cfg.seed)
-    except (TypeError, ValueError):
-        raise ValueError(f"seed must be an integer, got {cfg.seed!r}") from None
+    validate_config(cfg)
     if cfg.existing_run not in resume.EXISTING_RUN:
         raise ValueError(f"existing_run must be one of {list(resume.EXISTING_RUN)}, got {cfg.existing_run!r}")
     return check_checkpoint(cfg.ckpt_path) if cfg.ckpt_path else None
