@@ -13,6 +13,7 @@ import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 
 import numpy as np
 
@@ -111,6 +112,14 @@ class Road:
     @property
     def left_edge(self) -> float:
         return self.lanes_left * self.lane_width + self.parking_left
+
+    def edge(self, side: int) -> float:
+        """Distance of the kerb on `side` (+1 left, -1 right) from the centreline."""
+        return self.left_edge if side > 0 else self.right_edge
+
+    def parking(self, side: int) -> float:
+        """Width of the parking strip on `side` (+1 left, -1 right)."""
+        return self.parking_left if side > 0 else self.parking_right
 
     def frame(self, s):
         """Point [.., 2], unit tangent and left normal at arc length(s) s."""
@@ -266,6 +275,9 @@ class World:
         return x, y, yaw
 
 
+PLOT_COLOURS = ((95, 115, 65), (120, 105, 80), (140, 140, 130), (80, 100, 55))  # lawn, gravel, paving, dark lawn
+
+
 def _ground_colour(rng, base, spread=10.0):
     return tuple(float(v) for v in np.clip(np.asarray(base) * rng.uniform(0.85, 1.15) + rng.normal(0, spread, 3), 0, 255))
 
@@ -274,55 +286,112 @@ def _count(rng, bounds) -> int:
     return int(rng.integers(bounds[0], bounds[1] + 1))
 
 
+def _pick_side(rng, road: Road) -> tuple[int, float]:
+    """A side of `road` at random: (+1 left or -1 right, distance of that side's kerb from the centreline)."""
+    side = 1 if rng.random() < 0.5 else -1
+    return side, road.edge(side)
+
+
 def generate_world(rng: np.random.Generator, options: SceneOptions = SceneOptions(), path_length: float = 0.0) -> World:
-    """A random street world around an ego car; `path_length` m of its lane ahead are kept free."""
+    """A random street world around an ego car; `path_length` m of its lane ahead are kept free.
+
+    Stages, in the order they draw from `rng` (the order fixes every world and every cached
+    dataset: tests/test_simscenes_pinned.py pins them): roads, ego pose, ground, objects, lighting.
+    """
     reach = options.placement_range + path_length + 40.0  # roads extend beyond every object
+    layout, roads = _roads(rng, options, reach)
+    ego = _ego_start(rng, layout, roads[0], reach, options.lane_width)
+    ground, drivable, lot_slots = _ground(rng, roads, options)
+    objects = _objects(rng, roads, ego, drivable, lot_slots, options, path_length)
+    name, lighting = _lighting(rng, options)
+    scene = Scene(
+        ground=ground,
+        drivable=drivable,
+        objects=objects,
+        lighting=lighting,
+        base_colour=_ground_colour(rng, PLOT_COLOURS[rng.integers(len(PLOT_COLOURS))]),
+        description={"layout": layout, "lanes": [roads[0].lanes_right, roads[0].lanes_left], "lighting": name,
+                     "ego_lane": ego.lane},
+    )
+    return _in_ego_frame(scene, roads[0], ego, options.lane_width)
+
+
+# ----------------------------------------------------------------------------- stage 1: roads
+
+
+def _new_road(rng, points, options: SceneOptions) -> Road:
+    """A road along `points` with random lane counts, parking strips and sidewalk width."""
+    lanes = rng.integers(options.lanes_per_direction[0], options.lanes_per_direction[1] + 1, size=2)
+    parking = [2.5 if rng.random() < 0.4 else 0.0 for _ in range(2)]
+    return Road(points, int(lanes[0]), int(lanes[1]), options.lane_width, parking[0], parking[1],
+                float(rng.uniform(2.0, 4.5)))
+
+
+def _roads(rng, options: SceneOptions, reach: float) -> tuple[str, list[Road]]:
+    """The layout and its roads in the road frame; roads[0] is the main road (along +x near the origin)."""
     layout = options.layouts[rng.integers(len(options.layouts))]
-    lw = options.lane_width
-
-    def new_road(points, oneway_ok=True):
-        lanes = rng.integers(options.lanes_per_direction[0], options.lanes_per_direction[1] + 1, size=2)
-        parking = [2.5 if rng.random() < 0.4 else 0.0 for _ in range(2)]
-        return Road(points, int(lanes[0]), int(lanes[1]), lw, parking[0], parking[1], float(rng.uniform(2.0, 4.5)))
-
-    main = new_road(_curve(rng, reach) if layout == "curve" else _straight([-reach, 0.0], [1.0, 0.0], 2 * reach))
+    points = _curve(rng, reach) if layout == "curve" else _straight([-reach, 0.0], [1.0, 0.0], 2 * reach)
+    main = _new_road(rng, points, options)
     roads = [main]
     if layout in ("crossing", "t_junction"):
         xc = float(rng.uniform(-35.0, 35.0))
         angle = math.radians(90.0 + rng.uniform(-20.0, 20.0))
         d = np.array([math.cos(angle), math.sin(angle)])
         if layout == "crossing":
-            roads.append(new_road(_straight(np.array([xc, 0.0]) - d * reach, d, 2 * reach)))
-        else:
-            side = 1.0 if rng.random() < 0.5 else -1.0
-            edge = main.left_edge if side > 0 else main.right_edge
-            roads.append(new_road(_straight(np.array([xc, 0.0]) + d * side * edge * 0.5, d * side, reach)))
+            roads.append(_new_road(rng, _straight(np.array([xc, 0.0]) - d * reach, d, 2 * reach), options))
+        else:  # the side road starts at the main road's kerb
+            side, edge = _pick_side(rng, main)
+            roads.append(_new_road(rng, _straight(np.array([xc, 0.0]) + d * side * edge * 0.5, d * side, reach), options))
+    return layout, roads
 
-    # The ego: a right-hand lane of the main road, near the road frame's origin.
-    ego_lane_index = int(rng.integers(main.lanes_right))
-    ego_lat = -(ego_lane_index + 0.5) * lw
-    ego_s = float(main.length / 2 + rng.uniform(-25.0, 10.0)) if layout != "curve" else float(reach + rng.uniform(-30, 20))
-    (ex, ey), eyaw = main.at(ego_s, ego_lat)
-    eyaw += math.radians(rng.normal(0.0, 1.5))
 
-    # Ground, drawn in this order: plots, sidewalks, roads, markings.
+# ----------------------------------------------------------------------------- stage 2: ego pose
+
+
+@dataclass(frozen=True)
+class EgoStart:
+    """Where the ego starts, in the road frame: in a right-hand lane of the main road."""
+
+    lane: int  # right-hand lane index, 0 next to the centreline
+    lateral: float  # m left of the main road's centreline (< 0: a right-hand lane)
+    s: float  # arc length along the main road
+    xy: tuple[float, float]
+    yaw: float  # rad: the lane's heading and a small random deviation
+
+
+def _ego_start(rng, layout: str, main: Road, reach: float, lane_width: float) -> EgoStart:
+    lane = int(rng.integers(main.lanes_right))
+    lateral = -(lane + 0.5) * lane_width
+    # Near the road frame's origin; on a curve, where its arc begins.
+    s = float(main.length / 2 + rng.uniform(-25.0, 10.0)) if layout != "curve" else float(reach + rng.uniform(-30, 20))
+    xy, yaw = main.at(s, lateral)
+    yaw += math.radians(rng.normal(0.0, 1.5))
+    return EgoStart(lane, lateral, s, xy, yaw)
+
+
+def _in_ego_frame(scene: Scene, main: Road, ego: EgoStart, lane_width: float) -> World:
+    """The world in the frame of the ego at its start, with its lane to drive along."""
+    ex, ey = ego.xy
+    centre, _, normal = main.frame(main.s)
+    c, s = math.cos(ego.yaw), math.sin(ego.yaw)
+    lane_pts = (centre + normal * ego.lateral - [ex, ey]) @ np.array([[c, s], [-s, c]]).T  # ego frame
+    lane = Road(lane_pts, 1, 1, lane_width)
+    return World(scene=scene.transformed(ex, ey, ego.yaw), ego_lane=lane, ego_s=lane.project([0.0, 0.0]))
+
+
+# ----------------------------------------------------------------------------- stage 3: ground
+
+
+def _ground(rng, roads: list[Road], options: SceneOptions) -> tuple[list, list, list]:
+    """Ground quads in drawing order, drivable quads, and the car park's bays (maybe none).
+
+    Drawing order: plots, car park, sidewalks, roads, markings. Drivable: car park and roads.
+    """
     asphalt = _ground_colour(rng, (78, 78, 82), 4)
-    ground, drivable = [], []
-    plot_colours = [(95, 115, 65), (120, 105, 80), (140, 140, 130), (80, 100, 55)]
-    for road in roads:
-        for side in (1, -1):
-            edge = road.left_edge if side > 0 else road.right_edge
-            s = 0.0
-            while s < road.length:  # plots: patches of lawn, gravel, paving beside the sidewalk
-                ds = float(rng.uniform(10.0, 35.0))
-                depth = float(rng.uniform(8.0, 30.0))
-                lat0 = side * (edge + road.sidewalk)
-                colour = _ground_colour(rng, plot_colours[rng.integers(len(plot_colours))])
-                ground += [(q, colour) for q in road.strip(lat0, lat0 + side * depth, s, min(s + ds, road.length))]
-                s += ds + float(rng.uniform(0.0, 8.0))
+    ground = _plots(rng, roads)
     lot_quads, lot_slots = _parking_lot(rng, roads, options)
     ground += [(q, _ground_colour(rng, (90, 90, 92), 4)) for q in lot_quads]
-    drivable += lot_quads
+    drivable = list(lot_quads)
     sidewalk_colour = _ground_colour(rng, (160, 158, 150), 6)
     for road in roads:
         ground += [(q, sidewalk_colour) for q in road.strip(road.left_edge, road.left_edge + road.sidewalk)]
@@ -332,53 +401,105 @@ def generate_world(rng: np.random.Generator, options: SceneOptions = SceneOption
         ground += [(q, asphalt) for q in quads]
         drivable += quads
     ground += _markings(rng, roads)
+    return ground, drivable, lot_slots
 
-    # Objects.
-    placer = Placer(drivable, (ex, ey), options.placement_range)
-    ego_box = box_footprint(np.array([ex, ey]) + 1.2 * np.array([math.cos(eyaw), math.sin(eyaw)]),
-                            EGO_SIZE[0] + 1.0, EGO_SIZE[1] + 0.6, eyaw)
-    placer.reserve(ego_box)
-    for ds in np.arange(3.0, path_length + 8.0, 4.0) if path_length > 0 else []:
-        (px, py), pyaw = main.at(ego_s + ds, ego_lat)
-        placer.reserve(box_footprint((px, py), 5.0, EGO_SIZE[1] + 0.6, pyaw))
-    objects: list[SceneObject] = []
 
-    def add(cls, center, yaw, size, **kw) -> bool:
-        if placer.try_place(center, size[0], size[1], yaw, **kw):
-            objects.append(SceneObject(cls, (float(center[0]), float(center[1])), float(yaw), size,
-                                       sample_colour(cls, rng)))
+def _plots(rng, roads: list[Road]) -> list:
+    """Patches of lawn, gravel and paving beside the sidewalks, both sides of every road."""
+    ground = []
+    for road in roads:
+        for side in (1, -1):
+            lat0 = side * (road.edge(side) + road.sidewalk)
+            s = 0.0
+            while s < road.length:
+                ds = float(rng.uniform(10.0, 35.0))
+                depth = float(rng.uniform(8.0, 30.0))
+                colour = _ground_colour(rng, PLOT_COLOURS[rng.integers(len(PLOT_COLOURS))])
+                ground += [(q, colour) for q in road.strip(lat0, lat0 + side * depth, s, min(s + ds, road.length))]
+                s += ds + float(rng.uniform(0.0, 8.0))
+    return ground
+
+
+# ----------------------------------------------------------------------------- stage 4: objects
+
+
+def _objects(rng, roads: list[Road], ego: EgoStart, drivable: list, lot_slots: list, options: SceneOptions,
+             path_length: float) -> list[SceneObject]:
+    """Vehicles (the car park's first), pedestrians, barriers, cones, poles, trees, buildings."""
+    street = _Street(rng, roads, ego, drivable, options, path_length)
+    n_vehicles = _count(rng, options.vehicles)
+    in_lot = 0
+    for (x, y), heading in lot_slots[:n_vehicles]:  # the car park's cars count among the vehicles
+        in_lot += street.add("car", (x, y), heading, sample_size("car", rng), margin=0.2, limit_range=False)
+    street.place(n_vehicles - in_lot, street.vehicle, attempts=6)
+    street.place(_count(rng, options.pedestrians), partial(street.on_sidewalk, "pedestrian", 0.1, 0.9, 0.2, math.pi))
+    street.place(_count(rng, options.barriers), partial(street.at_road_edge, "barrier"))
+    street.place(_count(rng, options.cones), partial(street.at_road_edge, "traffic_cone"))
+    street.place(_count(rng, options.poles), partial(street.on_sidewalk, "pole", 0.05, 0.2, 0.05))
+    street.place(_count(rng, options.trees), partial(street.on_sidewalk, "tree", 0.5, 0.9, 0.0))
+    street.place(_count(rng, options.buildings), street.building)
+    return street.objects
+
+
+class _Street:
+    """The object stage's state: the roads, the free space left (a Placer) and the objects placed.
+
+    Each candidate method draws one random object -> (cls, centre, yaw, size, try_place kwargs).
+    """
+
+    def __init__(self, rng, roads: list[Road], ego: EgoStart, drivable: list, options: SceneOptions,
+                 path_length: float):
+        self.rng, self.roads, self.options = rng, roads, options
+        self.objects: list[SceneObject] = []
+        classes, weights = zip(*VEHICLE_MIX.items())
+        self.vehicle_classes, self.vehicle_p = classes, np.asarray(weights) / np.sum(weights)
+        ex, ey = ego.xy
+        self.placer = Placer(drivable, (ex, ey), options.placement_range)
+        self.placer.reserve(box_footprint(np.array([ex, ey]) + 1.2 * np.array([math.cos(ego.yaw), math.sin(ego.yaw)]),
+                                          EGO_SIZE[0] + 1.0, EGO_SIZE[1] + 0.6, ego.yaw))
+        for ds in np.arange(3.0, path_length + 8.0, 4.0) if path_length > 0 else []:  # the ego's path ahead
+            (px, py), pyaw = roads[0].at(ego.s + ds, ego.lateral)
+            self.placer.reserve(box_footprint((px, py), 5.0, EGO_SIZE[1] + 0.6, pyaw))
+        # Arc length of each road's point closest to the ego (1 m samples): objects go around it.
+        self.closest_s = []
+        for road in roads:
+            ss = np.arange(0.0, road.length, 1.0)
+            self.closest_s.append(float(ss[np.argmin(np.linalg.norm(road.frame(ss)[0] - [ex, ey], axis=1))]))
+
+    def add(self, cls, center, yaw, size, **kw) -> bool:
+        if self.placer.try_place(center, size[0], size[1], yaw, **kw):
+            self.objects.append(SceneObject(cls, (float(center[0]), float(center[1])), float(yaw), size,
+                                            sample_colour(cls, self.rng)))
             return True
         return False
 
-    # Arc length of each road's point closest to the ego (1 m samples): objects go around it.
-    closest_s = []
-    for road in roads:
-        ss = np.arange(0.0, road.length, 1.0)
-        closest_s.append(float(ss[np.argmin(np.linalg.norm(road.frame(ss)[0] - [ex, ey], axis=1))]))
-
-    def near_s(road: Road) -> float:
-        return closest_s[next(i for i, r in enumerate(roads) if r is road)] + float(rng.uniform(-1.0, 1.0)) * options.placement_range
-
-    def place(count: int, candidate, attempts: int = 4) -> None:
-        """Try `candidate()` -> (cls, centre, yaw, size, add kwargs) until `count` are placed."""
+    def place(self, count: int, candidate, attempts: int = 4) -> None:
+        """Try `candidate()` until `count` objects are placed, at most count * attempts times."""
         placed = 0
         for _ in range(count * attempts):
             if placed >= count:
                 break
             cls, centre, yaw, size, kw = candidate()
-            placed += add(cls, centre, yaw, size, **kw)
+            placed += self.add(cls, centre, yaw, size, **kw)
 
-    classes, weights = zip(*VEHICLE_MIX.items())
-    weights = np.asarray(weights) / np.sum(weights)
+    def random_road(self) -> tuple[Road, int]:
+        k = self.rng.integers(len(self.roads))
+        return self.roads[k], k
 
-    def vehicle():
-        cls = classes[rng.choice(len(classes), p=weights)]
+    def near_s(self, k: int) -> float:
+        """An arc length on road k within placement range of the point closest to the ego."""
+        return self.closest_s[k] + float(self.rng.uniform(-1.0, 1.0)) * self.options.placement_range
+
+    def vehicle(self):
+        rng, lw = self.rng, self.options.lane_width
+        cls = self.vehicle_classes[rng.choice(len(self.vehicle_classes), p=self.vehicle_p)]
         size = sample_size(cls, rng)
-        road = roads[rng.integers(len(roads))]
-        s = near_s(road)
-        if rng.random() < options.parked_share:
-            sides = [(1, road.left_edge, road.parking_left), (-1, -road.right_edge, road.parking_right)]
-            side, edge, parking = sides[rng.integers(2)]
+        road, k = self.random_road()
+        s = self.near_s(k)
+        if rng.random() < self.options.parked_share:
+            # Its own draw of a side (integers(2), not _pick_side's random()): the pinned worlds use it.
+            side = (1, -1)[rng.integers(2)]
+            edge, parking = side * road.edge(side), road.parking(side)
             # On the parking strip, or without one in the outer lane against the kerb.
             lateral = edge - side * (parking / 2 if parking else size[1] / 2 + 0.3)
             (x, y), heading = road.at(s, lateral)
@@ -394,62 +515,35 @@ def generate_world(rng: np.random.Generator, options: SceneOptions = SceneOption
             heading += flip + rng.normal(0.0, 0.04)
         return cls, (x, y), heading, size, {}
 
-    n_vehicles = _count(rng, options.vehicles)
-    in_lot = 0
-    for (x, y), heading in lot_slots[:n_vehicles]:  # the car park's cars count among the vehicles
-        in_lot += add("car", (x, y), heading, sample_size("car", rng), margin=0.2, limit_range=False)
-    place(n_vehicles - in_lot, vehicle, attempts=6)
+    def on_sidewalk(self, cls, frac_lo, frac_hi, margin, turn=0.0):
+        """On a sidewalk, between fractions frac_lo..frac_hi of its width from the kerb."""
+        rng = self.rng
+        road, k = self.random_road()
+        side, edge = _pick_side(rng, road)
+        (x, y), heading = road.at(self.near_s(k), side * (edge + road.sidewalk * rng.uniform(frac_lo, frac_hi)))
+        return cls, (x, y), heading + rng.uniform(-turn, turn), sample_size(cls, rng), {"margin": margin}
 
-    def on_sidewalk(cls, frac_lo, frac_hi, margin, turn=0.0):
-        def candidate():
-            road = roads[rng.integers(len(roads))]
-            side = 1 if rng.random() < 0.5 else -1
-            edge = road.left_edge if side > 0 else road.right_edge
-            (x, y), heading = road.at(near_s(road), side * (edge + road.sidewalk * rng.uniform(frac_lo, frac_hi)))
-            return cls, (x, y), heading + rng.uniform(-turn, turn), sample_size(cls, rng), {"margin": margin}
-        return candidate
+    def at_road_edge(self, cls):
+        """On the road just inside the kerb, as around road works; some barriers turned across."""
+        rng = self.rng
+        road, k = self.random_road()
+        side, edge = _pick_side(rng, road)
+        (x, y), heading = road.at(self.near_s(k), side * (edge - rng.uniform(0.3, 1.5)))
+        turn = math.pi / 2 if cls == "barrier" and rng.random() < 0.3 else 0.0
+        return cls, (x, y), heading + turn, sample_size(cls, rng), {"margin": 0.1}
 
-    def at_road_edge(cls):  # as around road works
-        def candidate():
-            road = roads[rng.integers(len(roads))]
-            side = 1 if rng.random() < 0.5 else -1
-            edge = road.left_edge if side > 0 else road.right_edge
-            (x, y), heading = road.at(near_s(road), side * (edge - rng.uniform(0.3, 1.5)))
-            turn = math.pi / 2 if cls == "barrier" and rng.random() < 0.3 else 0.0
-            return cls, (x, y), heading + turn, sample_size(cls, rng), {"margin": 0.1}
-        return candidate
-
-    def building():
-        road = roads[rng.integers(len(roads))]
-        side = 1 if rng.random() < 0.5 else -1
-        edge = road.left_edge if side > 0 else road.right_edge
+    def building(self):
+        """Set back behind a sidewalk, off every road; buildings may stand beyond the placement range."""
+        rng = self.rng
+        road, k = self.random_road()
+        side, edge = _pick_side(rng, road)
         size = sample_size("building", rng)
         setback = rng.uniform(1.0, 10.0)
-        (x, y), heading = road.at(near_s(road), side * (edge + road.sidewalk + setback + size[1] / 2))
+        (x, y), heading = road.at(self.near_s(k), side * (edge + road.sidewalk + setback + size[1] / 2))
         return "building", (x, y), heading, size, {"margin": 0.5, "off_road": True, "limit_range": False}
 
-    place(_count(rng, options.pedestrians), on_sidewalk("pedestrian", 0.1, 0.9, 0.2, math.pi))
-    place(_count(rng, options.barriers), at_road_edge("barrier"))
-    place(_count(rng, options.cones), at_road_edge("traffic_cone"))
-    place(_count(rng, options.poles), on_sidewalk("pole", 0.05, 0.2, 0.05))
-    place(_count(rng, options.trees), on_sidewalk("tree", 0.5, 0.9, 0.0))
-    place(_count(rng, options.buildings), building)
 
-    name, lighting = _lighting(rng, options)
-    scene = Scene(
-        ground=ground,
-        drivable=drivable,
-        objects=objects,
-        lighting=lighting,
-        base_colour=_ground_colour(rng, plot_colours[rng.integers(len(plot_colours))]),
-        description={"layout": layout, "lanes": [main.lanes_right, main.lanes_left], "lighting": name,
-                     "ego_lane": ego_lane_index},
-    )
-    centre, _, normal = main.frame(main.s)
-    c, s = math.cos(eyaw), math.sin(eyaw)
-    lane_pts = (centre + normal * ego_lat - [ex, ey]) @ np.array([[c, s], [-s, c]]).T  # ego frame
-    lane = Road(lane_pts, 1, 1, lw)
-    return World(scene=scene.transformed(ex, ey, eyaw), ego_lane=lane, ego_s=lane.project([0.0, 0.0]))
+# ----------------------------------------------------------------------------- ground details
 
 
 def _markings(rng, roads: list) -> list:
@@ -497,8 +591,7 @@ def _parking_lot(rng, roads, options):
     if rng.random() > 0.3:
         return [], []
     road = roads[0]
-    side = 1 if rng.random() < 0.5 else -1
-    edge = road.left_edge if side > 0 else road.right_edge
+    side, edge = _pick_side(rng, road)
     bays = int(rng.integers(4, 12))
     s0 = road.length / 2 + rng.uniform(-options.placement_range * 0.6, options.placement_range * 0.4)
     lat0 = side * (edge + road.sidewalk)
