@@ -1,13 +1,10 @@
 """W&B workspace views are built without network and read only keys the training logs."""
 
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 import wandb_workspaces.reports.v2 as wr
 from omegaconf import OmegaConf
 
+from helpers import REPO, run_cli
 from lara.analysis import dashboard
 from lara.analysis.dashboard import (
     DashboardOffline,
@@ -20,7 +17,6 @@ from lara.analysis.dashboard import (
 )
 from lara.training.metrics import IMAGE_KEY, LOGGED_METRICS, band_name
 
-REPO = Path(__file__).resolve().parents[1]
 SWEEPS = REPO / "sweeps"
 BANDS = [tuple(b) for b in OmegaConf.load(REPO / "conf" / "train.yaml").metrics.distance_bands]
 
@@ -109,18 +105,17 @@ def test_unreachable_server_fails_fast(monkeypatch):
         dashboard.save_workspaces(["input_embeddings"], "e", "p")
 
 
-def test_cli_offline_exits_2_with_a_clear_message():
-    env = {"PATH": "/usr/bin:/bin", "WANDB_MODE": "offline", "HOME": "/nonexistent"}
-    result = subprocess.run([sys.executable, str(REPO / "src" / "dashboard.py"), "--entity", "me",
-                             "--sweep", "query_embeddings"], capture_output=True, text=True, env=env)
+@pytest.mark.slow  # subprocess CLI run
+def test_cli_offline_exits_2_with_a_clear_message(tmp_path):
+    result = run_cli(["--entity", "me", "--sweep", "query_embeddings"], tmp_path, script="dashboard.py",
+                     check=False, wandb_mode="offline")
     assert result.returncode == 2
     assert "dashboard: WANDB_MODE=offline" in result.stderr and "wandb sync" in result.stderr
 
 
-def test_cli_dry_run_prints_the_view_without_network():
-    env = {"PATH": "/usr/bin:/bin", "WANDB_MODE": "offline", "HOME": "/nonexistent"}
-    result = subprocess.run([sys.executable, str(REPO / "src" / "dashboard.py"), "--entity", "me",
-                             "--sweep", "sensitivity_L_cpu", "--dry-run"], capture_output=True, text=True,
-                            env=env, check=True)
+@pytest.mark.slow  # subprocess CLI run
+def test_cli_dry_run_prints_the_view_without_network(tmp_path):
+    result = run_cli(["--entity", "me", "--sweep", "sensitivity_L_cpu", "--dry-run"], tmp_path,
+                     script="dashboard.py", wandb_mode="offline")
     assert '"displayName": "LaRa ablation: sensitivity_L_cpu"' in result.stdout
     assert "config.value.latents.L" in result.stdout

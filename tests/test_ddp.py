@@ -8,9 +8,10 @@ import lightning as L
 import pytest
 import torch
 
-from conftest import compose
+from helpers import compose, run_cli
+
+pytestmark = pytest.mark.slow  # DDP: two processes (and a CLI run)
 from lara.training.build import build_datamodule, build_module
-from test_training import only_run_dir, run_cli
 
 
 def validate_iou(strategy, devices, cfg, state):

@@ -1,7 +1,6 @@
 """Input and BEV-query embeddings: shapes, the paper's equations, and the official bugs fixed."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,6 +8,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
+from helpers import CONF
 from lara.embeddings.input import (
     CameraIndexEmbedding,
     CompositeEmbedding,
@@ -19,7 +19,6 @@ from lara.embeddings.input import (
 from lara.embeddings.query import CoordsRadialQuery, FourierQuery, LearnedQuery
 from lara.geometry import camera_rotation, rigid_transform
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
 def rig(num_cameras: int, batch: int = 2, fx: float = 30.0, cx: float = 59.5, cy: float = 27.5):

@@ -10,12 +10,11 @@ import pytest
 from hydra.utils import instantiate
 from omegaconf.errors import MissingMandatoryValue
 
-from conftest import FIXTURE, compose
+from helpers import FIXTURE, compose, make_dataroot
 from lara.data.nuscenes import NuScenesDataModule, prepare
 from lara.data.nuscenes import cache as cache_module
 from lara.data.nuscenes.cache import CacheMismatch
 from lara.geometry import BevGrid
-from test_nuscenes_fixture import make_dataroot
 
 GRID = BevGrid(-10.0, 10.0, -10.0, 10.0, 0.5)  # small: vehicle-only tests need no map decoding
 

@@ -8,13 +8,11 @@ The expected labels are computed by SimScenes from its world in the ego frame (l
 from __future__ import annotations
 
 import json
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import REPO
-from test_nuscenes_training import train_one_step
+from helpers import train_one_step
 from lara.data.batch import check_sample
 from lara.data.nuscenes import NuScenesDataModule
 from lara.data.simscenes.export import ExportedScene, main as export_main, token
@@ -121,11 +119,11 @@ def test_drivable_area_matches_simscenes_up_to_the_map_pixels(prepared, export_r
         assert (got != want).sum() <= 0.02 * want.sum()
 
 
+@pytest.mark.slow  # subprocess CLI run
 def test_one_lara_training_step_runs_through_data_nuscenes_on_the_export(export_root, tmp_path):
-    cmd = [sys.executable, str(REPO / "src" / "train.py"), "experiment=nuscenes_mini_smoke",
-           f"data.dataroot={export_root}", f"data.cache_dir={tmp_path / 'cache'}", "trainer.fast_dev_run=1",
-           "run_test=false"]
-    train_one_step(cmd, tmp_path)
+    args = ["experiment=nuscenes_mini_smoke", f"data.dataroot={export_root}", f"data.cache_dir={tmp_path / 'cache'}",
+            "trainer.fast_dev_run=1", "run_test=false"]
+    train_one_step(args, tmp_path)
 
 
 def test_an_interrupted_prepare_resumes_keeping_what_it_wrote(export_root, tmp_path, monkeypatch):

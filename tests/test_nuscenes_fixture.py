@@ -1,4 +1,4 @@
-"""nuScenes pipeline on the real v1.0-mini fixture (../shared/data/nuscenes-fixture, read in place).
+"""nuScenes pipeline on the real v1.0-mini fixture (tests/helpers/nuscenes_fixture.py: where it is).
 
 The fixture lacks sample_annotation.json; each test builds a temporary dataroot with the tables
 copied, an empty annotation table added, and samples/ and maps/ linked (the fixture is never
@@ -10,39 +10,18 @@ from __future__ import annotations
 import json
 import math
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from conftest import FIXTURE
+from helpers import FIXTURE, KEYFRAME, make_dataroot
 from lara.data.batch import NUSCENES_CAMERAS, check_sample
 from lara.data.bev import NO_VEHICLE
 from lara.data.nuscenes import NuScenesDataModule
 from lara.geometry import BevGrid, project_points, ray_directions
 
-KEYFRAME = "ca9a282c9e77460f8360f564131a8af5"  # scene-0061, mini_train
 SETTING1 = BevGrid(-50.0, 50.0, -25.0, 25.0, 0.25)
-
-
-def make_dataroot(root: Path) -> Path:
-    """A writable dataroot over the fixture: tables copied (+ empty sample_annotation), data linked."""
-    root.mkdir(parents=True, exist_ok=True)
-    tables = root / "v1.0-mini"
-    shutil.copytree(FIXTURE / "v1.0-mini", tables)
-    tables.chmod(0o755)
-    for f in tables.iterdir():
-        f.chmod(0o644)
-    (tables / "sample_annotation.json").write_text("[]")
-    # Real folders of per-file links: a test may add files here without touching ../shared.
-    for f in FIXTURE.glob("samples/*/*"):
-        (root / f.relative_to(FIXTURE)).parent.mkdir(parents=True, exist_ok=True)
-        (root / f.relative_to(FIXTURE)).symlink_to(f)
-    (root / "maps").mkdir()
-    for f in FIXTURE.glob("maps/*.png"):
-        (root / "maps" / f.name).symlink_to(f)
-    return root
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import FIXTURE
+from helpers import require_fixture
 from lara.data.nuscenes.images import METHODS, can_reduce, load_image
 from lara.geometry import adjust_intrinsics, resize_crop_for
 
@@ -45,7 +45,7 @@ def test_reduced_decoding_only_where_the_half_size_image_is_exact():
 
 
 def test_fast_and_official_paths_give_the_same_picture():
-    path = next((FIXTURE / "samples" / "CAM_FRONT").glob("*.jpg"))
+    path = next((require_fixture() / "samples" / "CAM_FRONT").glob("*.jpg"))
     fast = load_image(path, (900, 1600), (224, 480), "cv2_reduced").astype(np.float64)
     official = load_image(path, (900, 1600), (224, 480), "pil_bicubic").astype(np.float64)
     assert fast.shape == official.shape == (224, 480, 3)

@@ -8,11 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from conftest import FIXTURE
+from helpers import FIXTURE, KEYFRAME, make_dataroot
 from lara.data.bev import NO_VEHICLE
 from lara.data.nuscenes import NuScenesDataModule
 from lara.geometry import BevGrid, matrix_to_quaternion, quaternion_to_matrix, rotation_z, yaw_of_rotation
-from test_nuscenes_fixture import KEYFRAME, make_dataroot
 
 GRID = BevGrid(-25.0, 25.0, -25.0, 25.0, 0.5)  # cell (i, j) centre: (-24.75 + 0.5 i, -24.75 + 0.5 j)
 LIDAR_POSE = "9d9bf11fb0e144c8b446d54a8a00184f"  # ego pose of the keyframe's LIDAR_TOP record

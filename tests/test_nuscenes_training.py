@@ -3,37 +3,23 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 
 import pytest
 from hydra.utils import instantiate
 
-from conftest import REPO, compose
-from test_nuscenes_fixture import make_dataroot
+from helpers import compose, make_dataroot, train_one_step
 
 
-def train_one_step(cmd, cwd) -> dict:
-    """Run a train.py command that takes one step; its metrics.json must say ok, step 1."""
-    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="disabled")
-    out = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-3000:]
-    (metrics,) = list(cwd.glob("outputs/*/*/metrics.json"))
-    record = json.loads(metrics.read_text())
-    assert record["status"] == "ok" and record["global_step"] == 1
-    return record
-
-
+@pytest.mark.slow  # subprocess CLI run
 @pytest.mark.parametrize("grid", ["setting1"])  # setting2: tests/test_nuscenes_export.py trains on it
 def test_one_lara_training_step_runs_through_data_nuscenes_on_the_real_fixture(grid, tmp_path):
     root = make_dataroot(tmp_path / "nuscenes")
-    cmd = [
-        sys.executable, str(REPO / "src" / "train.py"), "experiment=nuscenes_mini_smoke", f"grid={grid}",
+    args = [
+        "experiment=nuscenes_mini_smoke", f"grid={grid}",
         f"data.dataroot={root}", "data.splits.val=[scene-0061]",  # the fixture's only complete keyframe
         "data.batch_size=1", "trainer.fast_dev_run=1", "run_test=false",
     ]
-    train_one_step(cmd, tmp_path)
+    train_one_step(args, tmp_path)
     # The cache was built on the way (auto_prepare), for this grid.
     (index,) = list(root.glob("lara_cache/v1.0-mini/*/index.json"))
     header = json.loads(index.read_text())["header"]

@@ -2,12 +2,11 @@
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from helpers import REPO, run_cli
 from lara.analysis.report import (
     NON_FACTOR_KEYS,
     PAPER_IOU,
@@ -21,7 +20,6 @@ from lara.analysis.report import (
     write_report,
 )
 
-REPO = Path(__file__).resolve().parents[1]
 
 
 def write_run(root: Path, overrides: list[str], iou: float | None, status: str = "ok",
@@ -174,8 +172,8 @@ def test_empty_or_absent_dir_fails_clearly(tmp_path):
         summarise(load_runs(tmp_path))
 
 
+@pytest.mark.slow  # subprocess CLI run
 def test_cli_writes_the_report(embedding_sweep, tmp_path):
-    result = subprocess.run([sys.executable, str(REPO / "src" / "report.py"), str(embedding_sweep),
-                             "--out", str(tmp_path / "cli")], capture_output=True, text=True, check=True)
+    result = run_cli([str(embedding_sweep), "--out", str(tmp_path / "cli")], tmp_path, script="report.py")
     assert "| rays | 32.0 ± 2.8" in result.stdout
     assert {p.name for p in (tmp_path / "cli").iterdir()} == {"report.md", "report.csv", "report.png"}

@@ -12,13 +12,12 @@ import pytest
 import torch
 from lightning.pytorch.trainer.states import TrainerFn
 
-from conftest import compose
+from helpers import compose, run_cli
 from lara.analysis import rig_transfer
 from lara.analysis.rig_transfer import Condition, parse_conditions
 from lara.data.batch import NUSCENES_CAMERAS
 from lara.training.build import build_datamodule
 from lara.training.perturb import PerturbedRig, kept_camera_indices
-from test_training import run_cli
 
 
 class FakeDataset(torch.utils.data.Dataset):
@@ -128,6 +127,7 @@ def run_record(root, input_emb: str) -> dict:
     raise AssertionError(f"no input_emb={input_emb} run under {root / 'sw'}")
 
 
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_rig_transfer_table_over_a_sweep(tiny_sweep):
     root = tiny_sweep
     run_cli(["sweep_dir=sw", "progress=false"], root, script="rig_transfer.py")
@@ -156,6 +156,7 @@ def test_rig_transfer_table_over_a_sweep(tiny_sweep):
     assert not (out / ".hydra").exists()  # src/report.py must not see a sweep point here
 
 
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_rig_transfer_resumes_and_re_evaluates_a_changed_condition(tiny_sweep, tmp_path, monkeypatch):
     from lara.training import run as run_module
 
@@ -192,6 +193,7 @@ def test_rig_transfer_resumes_and_re_evaluates_a_changed_condition(tiny_sweep, t
     assert calls == [9.0, 9.0]  # failed evaluations are retried
 
 
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_evaluate_checkpoint_changes_only_the_named_data_keys(tiny_sweep, monkeypatch):
     from lara.training import run as run_module
 

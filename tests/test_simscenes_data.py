@@ -1,19 +1,17 @@
 """SimScenes cache and DataModule: reuse, invalidation, the Hydra config."""
 
-from pathlib import Path
-
 import hydra
 import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
 
+from helpers import CONF
 from lara.data.batch import NUSCENES_CAMERAS, check_sample
 from lara.data.simscenes import SimScenes, SimScenesDataModule
 from lara.geometry import BevGrid
 
 GRID = BevGrid(-25.0, 25.0, -25.0, 25.0, 0.5)
-CONF = Path(__file__).resolve().parents[1] / "conf" / "data" / "simscenes.yaml"
 
 
 def cached(tmp_path, **kw):
@@ -55,7 +53,7 @@ def test_a_cache_with_the_wrong_sample_count_is_refused(tmp_path):
 
 
 def test_datamodule_from_the_hydra_config(tmp_path):
-    cfg = OmegaConf.load(CONF)
+    cfg = OmegaConf.load(CONF / "data" / "simscenes.yaml")
     cfg.grid = OmegaConf.create({"x_min": -25.0, "x_max": 25.0, "y_min": -25.0, "y_max": 25.0, "resolution": 0.5})
     cfg.cache_dir = str(tmp_path)
     cfg.num_train, cfg.num_val, cfg.num_test, cfg.batch_size, cfg.render_processes = 4, 2, 2, 2, 1

@@ -1,25 +1,19 @@
 """Sweep files, launchers and fault-tolerant sweeps, end to end on tiny CPU runs."""
 
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import nbformat
 import pytest
 import yaml
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
-from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from nbclient import NotebookClient
 from omegaconf import OmegaConf
 
+from helpers import CONF, REPO, compose_train, run_cli
 from lara.analysis.report import load_runs, summarise, swept_keys, write_report
 
-REPO = Path(__file__).resolve().parents[1]
-CONF = REPO / "conf"
 SWEEPS = sorted((REPO / "sweeps").glob("*.yaml"))
 CPU_SWEEPS = [p for p in SWEEPS if p.stem.endswith("_cpu")]
 PAPER_SWEEPS = [p for p in SWEEPS if not p.stem.endswith("_cpu")]
@@ -29,14 +23,6 @@ CPU_BUDGET_MIN = 120  # each CPU-scale sweep must finish in about 2 h on a 2-cor
 def grid_of(path: Path) -> dict[str, list[str]]:
     params = OmegaConf.load(path).hydra.sweeper.params
     return {k: [v.strip() for v in str(vals).split(",")] for k, vals in params.items()}
-
-
-def compose_train(overrides: list[str]):
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(str(CONF), version_base="1.3"):
-        cfg = compose("train", overrides=overrides, return_hydra_config=True)
-    HydraConfig.instance().set_config(cfg)
-    return cfg
 
 
 # ---- the sweep files -------------------------------------------------------------------------
@@ -141,10 +127,9 @@ def test_joblib_launcher_config():
 
 # ---- end to end on tiny runs -----------------------------------------------------------------
 
-def train(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
-    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="disabled", HYDRA_FULL_ERROR="1")
-    return subprocess.run([sys.executable, str(REPO / "src" / "train.py"), "-m", "experiment=tiny", *args],
-                          cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+def train(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """A tiny multirun sweep: `train.py -m experiment=tiny *args`."""
+    return run_cli(["-m", "experiment=tiny", *args], cwd, check=False)
 
 
 def metrics_of(sweep_dir: Path) -> dict[str, dict]:
@@ -157,11 +142,12 @@ def tiny_sweep(tmp_path_factory):
     sweep_dir = tmp_path_factory.mktemp("multirun") / "tiny"
     # logger and progress-bar overrides stay out of the dir names (checked below).
     result = train("fail_for_test=false,true", "logger=none", "trainer.enable_progress_bar=false",
-                   f"hydra.sweep.dir={sweep_dir}")
+                   f"hydra.sweep.dir={sweep_dir}", cwd=sweep_dir.parent)
     assert result.returncode == 0, result.stderr[-3000:]
     return sweep_dir
 
 
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_failing_point_is_recorded_and_the_sweep_goes_on(tiny_sweep):
     metrics = metrics_of(tiny_sweep)
     # Output dirs are the points' overrides: distinct per point, stable across re-runs.
@@ -171,6 +157,7 @@ def test_failing_point_is_recorded_and_the_sweep_goes_on(tiny_sweep):
     assert failed["status"] == "failed" and failed["error"].startswith("RuntimeError: fail_for_test")
 
 
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_report_of_the_tiny_sweep(tiny_sweep, tmp_path):
     out = write_report(tiny_sweep, tmp_path)
     rows = {r.label: r for r in out["summary"].rows}
@@ -181,6 +168,7 @@ def test_report_of_the_tiny_sweep(tiny_sweep, tmp_path):
     assert out["csv"].read_text().splitlines()[0].startswith("fail_for_test,iou_mean")
 
 
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_rerun_fills_in_only_the_missing_point(tiny_sweep, tmp_path):
     import shutil
 
@@ -192,7 +180,7 @@ def test_rerun_fills_in_only_the_missing_point(tiny_sweep, tmp_path):
     del record["config"]  # as written before metrics.json recorded the config: kept, with a warning
     ok_path.write_text(json.dumps(record))
     ok_before = ok_path.read_text()
-    result = train("fail_for_test=false,true", f"hydra.sweep.dir={sweep_dir}")
+    result = train("fail_for_test=false,true", f"hydra.sweep.dir={sweep_dir}", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     # The finished point was skipped (its record is byte for byte the old one), the missing one ran.
     assert (sweep_dir / "experiment=tiny,fail_for_test=False" / "metrics.json").read_text() == ok_before
@@ -201,6 +189,7 @@ def test_rerun_fills_in_only_the_missing_point(tiny_sweep, tmp_path):
     assert len(load_runs(sweep_dir)) == 2
 
 
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_rerun_redoes_a_finished_point_whose_config_changed(tiny_sweep, tmp_path):
     """A default changed since a point finished (same dir name, other config): it runs again."""
     import shutil
@@ -213,13 +202,14 @@ def test_rerun_redoes_a_finished_point_whose_config_changed(tiny_sweep, tmp_path
     assert record["config"]["seed"] == 0 and "logger.kind" not in record["config"]  # loggers do not count
     record["config"]["optim.lr"] = 123.0  # as if made when the default lr was 123
     ok_path.write_text(json.dumps(record))
-    result = train("fail_for_test=false", f"hydra.sweep.dir={sweep_dir}")
+    result = train("fail_for_test=false", f"hydra.sweep.dir={sweep_dir}", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "re-running" in result.stderr + result.stdout and f"optim.lr: 123.0 -> {lr!r}" in result.stderr + result.stdout
     rerun = json.loads(ok_path.read_text())
     assert rerun["status"] == "ok" and rerun["config"]["optim.lr"] == lr
 
 
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_resume_finished_false_reruns_a_finished_point_in_its_own_dir(tiny_sweep, tmp_path):
     import shutil
 
@@ -227,7 +217,7 @@ def test_resume_finished_false_reruns_a_finished_point_in_its_own_dir(tiny_sweep
     shutil.copytree(tiny_sweep, sweep_dir)
     ok_path = sweep_dir / "experiment=tiny,fail_for_test=False" / "metrics.json"
     before = ok_path.stat().st_mtime_ns
-    result = train("fail_for_test=false", "resume_finished=false", f"hydra.sweep.dir={sweep_dir}")
+    result = train("fail_for_test=false", "resume_finished=false", f"hydra.sweep.dir={sweep_dir}", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "skipping" not in result.stderr + result.stdout
     assert ok_path.stat().st_mtime_ns > before and json.loads(ok_path.read_text())["status"] == "ok"
@@ -241,9 +231,11 @@ def test_resume_finished_false_reruns_a_finished_point_in_its_own_dir(tiny_sweep
     assert swept_keys(load_runs(sweep_dir)) == ["fail_for_test"]
 
 
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_joblib_runs_two_points_in_parallel(tmp_path):
     sweep_dir = tmp_path / "joblib"
-    result = train("launcher=joblib", "hydra.launcher.n_jobs=2", "seed=0,1", f"hydra.sweep.dir={sweep_dir}")
+    result = train("launcher=joblib", "hydra.launcher.n_jobs=2", "seed=0,1", f"hydra.sweep.dir={sweep_dir}",
+                   cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     spans = []
     jobs = sorted(sweep_dir.glob("*seed=*"))
@@ -256,6 +248,7 @@ def test_joblib_runs_two_points_in_parallel(tmp_path):
     assert start_a < end_b and start_b < end_a, f"the two points did not overlap in time: {spans}"
 
 
+@pytest.mark.slow  # notebook execution over a multirun sweep
 def test_notebook_executes_on_the_tiny_sweep(tiny_sweep, tmp_path, monkeypatch):
     notebook = nbformat.read(REPO / "notebooks" / "ablation_results.ipynb", as_version=4)
     monkeypatch.setenv("LARA_SWEEP_DIRS", str(tiny_sweep))

@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 import torch
 from hydra.utils import instantiate
 
-from conftest import REPO, compose
+from helpers import compose, only_run_dir, run_cli
 from lara.training.build import build_datamodule, build_module
 
 INPUTS = ["rays", "plucker", "cam_idx", "fourier", "petr", "rays_cam_idx_fourier", "cam_idx_fourier"]
@@ -62,23 +60,7 @@ def test_paper_experiments_compose_and_build(experiment):
     assert grid.shape == ((400, 200) if "setting1" in experiment else (200, 200))
 
 
-def run_cli(args, cwd, script="train.py", check=True, timeout=600, wandb_mode="disabled"):
-    env = {"WANDB_MODE": wandb_mode, "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(cwd)}
-    proc = subprocess.run(
-        [sys.executable, str(REPO / "src" / script), *args],
-        cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env,
-    )
-    if check and proc.returncode != 0:
-        raise AssertionError(f"{script} {' '.join(args)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
-    return proc
-
-
-def only_run_dir(root):
-    found = [p.parent for p in root.rglob("metrics.json")]
-    assert len(found) == 1, found
-    return found[0]
-
-
+@pytest.mark.slow  # subprocess CLI run
 def test_cli_train_writes_metrics_checkpoints_and_resumes(tmp_path):
     run_cli(["experiment=tiny", "logger=csv"], tmp_path)
     run_dir = only_run_dir(tmp_path / "outputs")
@@ -101,6 +83,7 @@ def test_cli_train_writes_metrics_checkpoints_and_resumes(tmp_path):
     assert ev["status"] == "ok" and ev["drop_cameras"] == ["CAM_BACK"] and 0.0 <= ev["test"]["test/iou"] <= 1.0
 
 
+@pytest.mark.slow  # subprocess CLI run
 def test_bad_input_messages(tmp_path):
     p = run_cli(["experiment=tiny", "input_emb=nope"], tmp_path, check=False)
     assert p.returncode != 0 and "input_emb" in p.stderr and "rays" in p.stderr  # lists valid options
@@ -112,6 +95,7 @@ def test_bad_input_messages(tmp_path):
     assert p.returncode != 0 and "corrupt.ckpt" in p.stderr
 
 
+@pytest.mark.slow  # subprocess CLI run
 def test_failed_run_is_recorded(tmp_path):
     p = run_cli(["experiment=tiny", "fail_for_test=true", "hydra.run.dir=failed"], tmp_path, check=False)
     assert p.returncode != 0
@@ -153,6 +137,7 @@ def test_the_cpu_default_is_the_azimuth_std_variant():
         assert default[key] == variant[key], key
 
 
+@pytest.mark.slow  # subprocess CLI run
 def test_wandb_logger_offline_run_finishes(tmp_path):
     proc = run_cli(["experiment=tiny", "logger=wandb", "hydra.run.dir=wb"], tmp_path, wandb_mode="offline")
     assert "Traceback" not in proc.stderr
@@ -162,6 +147,16 @@ def test_wandb_logger_offline_run_finishes(tmp_path):
     assert len(offline_runs) == 1  # uploadable later with `wandb sync`
 
 
+def test_train_in_process_takes_one_step_and_records_it(in_tmp):
+    """train(cfg), the function src/train.py runs, in this process (the CLI runs are in the slow suite)."""
+    from lara.training.run import train
+
+    record = train(compose(["experiment=tiny", "trainer.fast_dev_run=true"]))
+    saved = json.loads((in_tmp / "metrics.json").read_text())
+    assert record["status"] == saved["status"] == "ok" and saved["global_step"] == 1
+
+
+@pytest.mark.slow  # subprocess CLI run
 def test_cli_fast_dev_run(tmp_path):
     run_cli(["experiment=tiny", "trainer.fast_dev_run=true", "hydra.run.dir=fdr"], tmp_path)
     record = json.loads((tmp_path / "fdr" / "metrics.json").read_text())

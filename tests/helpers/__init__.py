@@ -1,0 +1,14 @@
+"""Helpers shared by the test modules: paths and config composition, CLI runs, the nuScenes fixture.
+
+Test modules import them from here (`from helpers import compose, run_cli`); pytest fixtures stay
+in tests/conftest.py.
+"""
+
+from helpers.cli import only_run_dir, run_cli, train_one_step
+from helpers.config import CONF, REPO, compose, compose_train
+from helpers.nuscenes_fixture import FIXTURE, KEYFRAME, SHARED, make_dataroot, require_fixture
+
+__all__ = [
+    "CONF", "FIXTURE", "KEYFRAME", "REPO", "SHARED", "compose", "compose_train", "make_dataroot", "only_run_dir",
+    "require_fixture", "run_cli", "train_one_step",
+]
