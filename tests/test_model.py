@@ -270,6 +270,7 @@ def test_paper_options_are_off_by_default():
     assert model.latents.std().item() == pytest.approx(0.02, rel=0.3)
 
 
+@pytest.mark.slow  # 30 training steps: 30 s alone on 2 cores, minutes when they are shared
 def test_a_few_dozen_steps_on_one_batch_reduce_the_loss():
     torch.manual_seed(0)
     model = tiny_lara(grid=BevGrid(-8, 8, -8, 8, 1.0), query_downsample=2, num_outputs=1)

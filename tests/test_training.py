@@ -8,7 +8,7 @@ import pytest
 import torch
 from hydra.utils import instantiate
 
-from helpers import compose, only_run_dir, run_cli
+from helpers import compose, hydra_job, only_run_dir, run_cli
 from lara.training.build import build_datamodule, build_module
 
 INPUTS = ["rays", "plucker", "cam_idx", "fourier", "petr", "rays_cam_idx_fourier", "cam_idx_fourier"]
@@ -147,13 +147,15 @@ def test_wandb_logger_offline_run_finishes(tmp_path):
     assert len(offline_runs) == 1  # uploadable later with `wandb sync`
 
 
-def test_train_in_process_takes_one_step_and_records_it(in_tmp):
+def test_train_in_process_takes_one_step_and_records_it(tmp_path):
     """train(cfg), the function src/train.py runs, in this process (the CLI runs are in the slow suite)."""
     from lara.training.run import train
 
-    record = train(compose(["experiment=tiny", "trainer.fast_dev_run=true"]))
-    saved = json.loads((in_tmp / "metrics.json").read_text())
+    with hydra_job(["experiment=tiny", "trainer.fast_dev_run=true"], tmp_path / "run") as cfg:
+        record = train(cfg)
+    saved = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert record["status"] == saved["status"] == "ok" and saved["global_step"] == 1
+    assert saved["choices"]["experiment"] == "tiny" and saved["overrides"] == ["experiment=tiny", "trainer.fast_dev_run=true"]
 
 
 @pytest.mark.slow  # subprocess CLI run

@@ -5,10 +5,10 @@ in tests/conftest.py.
 """
 
 from helpers.cli import only_run_dir, run_cli, train_one_step
-from helpers.config import CONF, REPO, compose, compose_train
+from helpers.config import CONF, REPO, compose, compose_train, hydra_job
 from helpers.nuscenes_fixture import FIXTURE, KEYFRAME, SHARED, make_dataroot, require_fixture
 
 __all__ = [
-    "CONF", "FIXTURE", "KEYFRAME", "REPO", "SHARED", "compose", "compose_train", "make_dataroot", "only_run_dir",
+    "CONF", "FIXTURE", "KEYFRAME", "REPO", "SHARED", "compose", "compose_train", "hydra_job", "make_dataroot", "only_run_dir",
     "require_fixture", "run_cli", "train_one_step",
 ]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
@@ -17,15 +18,42 @@ def compose(overrides=(), config_name="train"):
         return hydra_compose(config_name=config_name, overrides=list(overrides))
 
 
-def compose_train(overrides: list[str]):
-    """The train config with its `hydra` node, set as the current HydraConfig (launchers read it)."""
+def _compose_with_hydra_node(overrides):
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
-    from hydra.core.hydra_config import HydraConfig
 
     GlobalHydra.instance().clear()
     with initialize_config_dir(str(CONF), version_base="1.3"):
-        cfg = hydra_compose("train", overrides=overrides, return_hydra_config=True)
+        return hydra_compose("train", overrides=list(overrides), return_hydra_config=True)
+
+
+def compose_train(overrides: list[str]):
+    """The train config with its `hydra` node, set as the current HydraConfig (launchers read it)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    cfg = _compose_with_hydra_node(overrides)
     HydraConfig.instance().set_config(cfg)
     return cfg
+
+
+@contextmanager
+def hydra_job(overrides, output_dir: Path):
+    """The task config of a train.py job writing to output_dir, with HydraConfig set as Hydra's run sets it.
+
+    In-process runs of the function an entry point calls (`train(cfg)`), without a subprocess.
+    """
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    cfg = _compose_with_hydra_node(overrides)
+    with open_dict(cfg):
+        cfg.hydra.runtime.output_dir = str(output_dir)
+    HydraConfig.instance().set_config(cfg)
+    task = cfg.copy()
+    with open_dict(task):
+        del task["hydra"]
+    try:
+        yield task
+    finally:
+        HydraConfig.instance().cfg = None
