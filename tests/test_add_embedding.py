@@ -17,7 +17,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from conftest import CONF, REPO
+from helpers import CONF, REPO
 from lara.geometry import BevGrid
 from lara.training.build import build_model
 

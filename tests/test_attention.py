@@ -13,7 +13,7 @@ import nbformat
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, compose
+from helpers import REPO, compose
 from nbclient import NotebookClient
 
 from lara.analysis.attention import (

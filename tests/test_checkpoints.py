@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from lara.training.checkpoints import load_checkpoint
-from test_training import run_cli
+from helpers import run_cli
 
 
 class CreatesAFile:

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from conftest import CONF, REPO, compose
+from helpers import CONF, REPO, compose
 from lara.config_checks import ConfigError, check_eval_overrides, checkpoint_identity, config_problems, validate_config
 
 PYTHON = sys.executable

@@ -12,7 +12,7 @@ from __future__ import annotations
 import pytest
 from omegaconf import OmegaConf
 
-from conftest import compose
+from helpers import compose
 
 INPUT_EMBEDDINGS_CPU_FIRST_POINT = {
     'azimuth_bias.fade_steps': 0,

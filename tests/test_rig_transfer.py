@@ -12,13 +12,12 @@ import pytest
 import torch
 from lightning.pytorch.trainer.states import TrainerFn
 
-from conftest import compose
+from helpers import compose, run_cli
 from lara.data.batch import NUSCENES_CAMERAS
 from lara.evaluation import checkpoint as eval_checkpoint
 from lara.evaluation import rig_transfer
 from lara.evaluation.rig import Condition, PerturbedRig, kept_camera_indices, parse_conditions
 from lara.training.build import build_datamodule
-from test_training import run_cli
 
 
 class FakeDataset(torch.utils.data.Dataset):
@@ -128,6 +127,7 @@ def run_record(root, input_emb: str) -> dict:
     raise AssertionError(f"no input_emb={input_emb} run under {root / 'sw'}")
 
 
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_rig_transfer_table_over_a_sweep(tiny_sweep):
     root = tiny_sweep
     run_cli(["sweep_dir=sw", "progress=false"], root, script="rig_transfer.py")
@@ -156,6 +156,7 @@ def test_rig_transfer_table_over_a_sweep(tiny_sweep):
     assert not (out / ".hydra").exists()  # src/report.py must not see a sweep point here
 
 
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_rig_transfer_resumes_and_re_evaluates_a_changed_condition(tiny_sweep, tmp_path, monkeypatch):
     calls = []
 
@@ -190,6 +191,7 @@ def test_rig_transfer_resumes_and_re_evaluates_a_changed_condition(tiny_sweep, t
     assert calls == [9.0, 9.0]  # failed evaluations are retried
 
 
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_evaluate_checkpoint_changes_only_the_named_data_keys(tiny_sweep, monkeypatch):
     ckpt = run_record(tiny_sweep, "rays")["checkpoint_best"]
     seen = {}

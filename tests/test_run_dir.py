@@ -7,7 +7,7 @@ import pytest
 
 from lara.training.record import RunRecord
 from lara.training.resume import Decision, RunDirState, decide, generation_name
-from test_training import run_cli
+from helpers import run_cli
 
 FINISHED = RunDirState(RunRecord(status="ok", config={"seed": 0}), ("checkpoints", "metrics.json"))
 

@@ -13,7 +13,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from conftest import REPO
+from helpers import REPO
 from lara.data.simscenes.dataset import CACHE_FORMAT, CacheMismatchError, SimScenes
 from lara.geometry import BevGrid
 
