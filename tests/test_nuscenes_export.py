@@ -55,7 +55,8 @@ def simscenes_truth(root, grid: BevGrid, min_visibility: int) -> dict:
             x, y, yaw = sc.world.ego_pose(sc.steps[k])
             scene = sc.world.scene.transformed(x, y, yaw)
             tokens = np.array([vis.get((sample, token("instance", SEED, si, j)), 1) for j in range(len(scene.objects))])
-            truth[sample] = scene_labels(scene, tokens, grid, min_visibility), scene
+            # data=nuscenes draws boxes with the official rule by default (data.box_raster=lss)
+            truth[sample] = scene_labels(scene, tokens, grid, min_visibility, box_raster="lss"), scene
     return truth
 
 

@@ -66,6 +66,8 @@ def annotated_root(tmp_path_factory):
 
 
 def sample_of(root, **kw):
+    # CELLS are the cells whose centre is inside each box (tests/test_bev_raster.py checks the lss rule)
+    kw.setdefault("box_raster", "centre")
     dm = NuScenesDataModule(dataroot=root, version="v1.0-mini", grid=GRID, batch_size=1, **kw)
     dm.prepare_data()
     return dm.dataset("train")[0]

@@ -18,6 +18,8 @@ image_size: [224, 480]     # [H, W]: resize to width W, crop the top rows (offic
 image_method: cv2_reduced  # cv2_reduced (fast, default) | pil_bicubic (official code) | cv2_full
 cameras: [CAM_FRONT_LEFT, CAM_FRONT, CAM_FRONT_RIGHT, CAM_BACK_LEFT, CAM_BACK, CAM_BACK_RIGHT]
 min_visibility: 1          # 1 = every vehicle (vis > 0 %); 2 = drop token-1 boxes (vis > 40 %, LaRa's rule)
+box_raster: lss            # lss (official code: LaRa / Lift-Splat / CVT labels) | centre (cells whose centre is inside)
+                           # (lara/data/bev.py; docs/paper_fidelity.md); the default cache dir of centre lacks "-lss"
 include_emergency: true    # false = CVT's vehicle class without vehicle.emergency.*
 auto_prepare: true         # build a missing label cache in prepare_data() instead of failing
 batch_size: 2

@@ -12,6 +12,8 @@ num_val: 200               # divisible by 2 x batch_size (the DDP tests use 2 pr
 num_test: 200
 seed: 0                    # with (split, index) it fixes every sample; splits are disjoint
 min_visibility: 1          # 1 = every vehicle in the target; 2 = drop token-1 vehicles (vis > 40 %)
+box_raster: centre         # centre (cells whose centre is inside; the measured CPU tables) | lss (the official
+                           # nuScenes labels: half a cell shifted, fatter; docs/paper_fidelity.md)
 calibration_jitter: true   # per-sample calibration noise, as real cars differ
 jitter_rotation_deg: 0.5   # std of yaw, pitch and roll noise (degrees)
 jitter_translation_cm: 2.0 # std of the translation noise (cm)

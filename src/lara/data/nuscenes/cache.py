@@ -29,6 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from lara.data.batch import NUSCENES_CAMERAS
+from lara.data.bev import check_box_raster
 from lara.data.nuscenes.labels import DrivableSource, box_labels, label_frame, vehicle_planes
 from lara.data.nuscenes.schema import NuScenesTables
 from lara.geometry import BevGrid
@@ -38,10 +39,12 @@ INDEX = "index.json"
 HEADER = "header.json"
 LABELS = "labels"
 # Settings that must be equal for a cache to be reused (tasks and cameras only need to be covered).
-EXACT_KEYS = ("format", "version", "grid", "include_emergency", "label_frame")
+EXACT_KEYS = ("format", "version", "grid", "include_emergency", "label_frame", "box_raster")
+# Value of a key that caches written before it existed hold implicitly.
+IMPLICIT = {"box_raster": "centre"}
 
 
-def make_header(version: str, grid: BevGrid, tasks, include_emergency: bool, cameras) -> dict:
+def make_header(version: str, grid: BevGrid, tasks, include_emergency: bool, cameras, box_raster: str) -> dict:
     return {
         "format": CACHE_FORMAT,
         "version": version,
@@ -50,6 +53,7 @@ def make_header(version: str, grid: BevGrid, tasks, include_emergency: bool, cam
         "include_emergency": bool(include_emergency),
         "cameras": list(cameras),
         "label_frame": "LIDAR_TOP ego pose, yaw only",
+        "box_raster": check_box_raster(box_raster),
         "vehicle_planes": "plane k-1 = vehicles with visibility token >= k (k = 1..4)",
     }
 
@@ -58,10 +62,13 @@ def grid_slug(grid: BevGrid) -> str:
     return f"x{grid.x_min:g}_{grid.x_max:g}_y{grid.y_min:g}_{grid.y_max:g}_r{grid.resolution:g}"
 
 
-def default_cache_dir(dataroot, version: str, grid: BevGrid, include_emergency: bool) -> Path:
-    """$LARA_CACHE/<version>/<grid>[-noemergency], or <dataroot>/lara_cache/... without LARA_CACHE."""
+def default_cache_dir(dataroot, version: str, grid: BevGrid, include_emergency: bool, box_raster: str) -> Path:
+    """$LARA_CACHE/<version>/<grid>[-noemergency][-lss], or <dataroot>/lara_cache/... without LARA_CACHE.
+
+    Caches of the two box rules live apart (caches from before the rule existed are "centre")."""
     root = Path(os.environ.get("LARA_CACHE") or Path(dataroot) / "lara_cache")
-    return root / version / (grid_slug(grid) + ("" if include_emergency else "-noemergency"))
+    suffix = ("" if include_emergency else "-noemergency") + ("" if box_raster == "centre" else f"-{box_raster}")
+    return root / version / (grid_slug(grid) + suffix)
 
 
 class CacheMismatch(ValueError):
@@ -74,7 +81,11 @@ class CacheMismatch(ValueError):
 
 def header_mismatch(found: dict, wanted: dict) -> list[str]:
     """Human-readable differences that make a cache unusable for `wanted`."""
-    problems = [f"{k}: cache has {found.get(k)!r}, wanted {wanted[k]!r}" for k in EXACT_KEYS if found.get(k) != wanted[k]]
+    problems = [
+        f"{k}: cache has {found.get(k, IMPLICIT.get(k))!r}, wanted {wanted[k]!r}"
+        for k in EXACT_KEYS
+        if found.get(k, IMPLICIT.get(k)) != wanted[k]
+    ]
     for k in ("tasks", "cameras"):
         missing = sorted(set(wanted[k]) - set(found.get(k, [])))
         if missing:
@@ -182,13 +193,14 @@ def prepare(
     tasks=("vehicle",),
     include_emergency: bool = True,
     cameras=NUSCENES_CAMERAS,
+    box_raster: str = "lss",
     progress: bool = True,
 ) -> PrepareReport:
     """Compute (or finish computing) the label cache of one nuScenes release; returns a report."""
     start = time.perf_counter()
     grid = BevGrid.from_config(grid)
-    cache_dir = Path(cache_dir) if cache_dir else default_cache_dir(dataroot, version, grid, include_emergency)
-    header = make_header(version, grid, tasks, include_emergency, cameras)
+    cache_dir = Path(cache_dir) if cache_dir else default_cache_dir(dataroot, version, grid, include_emergency, box_raster)
+    header = make_header(version, grid, tasks, include_emergency, cameras, box_raster)
     # A resume widens the tasks to what the folder already holds, never narrows them.
     for name in (INDEX, HEADER):
         path = cache_dir / name
@@ -243,7 +255,7 @@ def prepare(
         else:
             translation, yaw = label_frame(rec.ego_to_global)
             boxes = box_labels(tables.boxes(rec.token), translation, yaw, include_emergency)
-            planes, visibility = vehicle_planes(boxes, grid)
+            planes, visibility = vehicle_planes(boxes, grid, box_raster=header["box_raster"])
             drivable = None
             if drivable_source is not None:
                 drivable = drivable_source.rasterise(grid, rec.location, rec.map_filename, rec.ego_to_global)

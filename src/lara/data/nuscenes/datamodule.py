@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from lara.data.batch import NUSCENES_CAMERAS
+from lara.data.bev import check_box_raster
 from lara.data.datamodule import BevDataModule
 from lara.data.nuscenes.cache import CacheMismatch, PrepareReport, default_cache_dir, make_header, open_index, prepare
 from lara.data.nuscenes.dataset import NuScenesDataset
@@ -31,6 +32,7 @@ class NuScenesDataModule(BevDataModule):
         cache_dir=None,
         splits=None,
         min_visibility: int = 1,
+        box_raster: str = "lss",
         include_emergency: bool = True,
         image_method: str = "cv2_reduced",
         auto_prepare: bool = True,
@@ -41,6 +43,7 @@ class NuScenesDataModule(BevDataModule):
         **loader_kwargs,
     ):
         super().__init__(grid=grid, tasks=tasks, image_size=image_size, cameras=cameras, **loader_kwargs)
+        self.box_raster = check_box_raster(box_raster)
         check_dataroot(dataroot, version, tables=False)
         unknown = [c for c in self.cameras if c not in NUSCENES_CAMERAS]
         if unknown:
@@ -52,7 +55,7 @@ class NuScenesDataModule(BevDataModule):
         self.dataroot = Path(dataroot)
         self.version = version
         self.include_emergency = bool(include_emergency)
-        self.cache_dir = Path(cache_dir) if cache_dir else default_cache_dir(dataroot, version, self.grid, include_emergency)
+        self.cache_dir = Path(cache_dir) if cache_dir else default_cache_dir(dataroot, version, self.grid, include_emergency, self.box_raster)
         self.min_visibility = int(min_visibility)
         self.image_method = image_method
         self.auto_prepare = bool(auto_prepare)
@@ -78,7 +81,7 @@ class NuScenesDataModule(BevDataModule):
 
     @property
     def header(self) -> dict:
-        return make_header(self.version, self.grid, self.tasks, self.include_emergency, self.cameras)
+        return make_header(self.version, self.grid, self.tasks, self.include_emergency, self.cameras, self.box_raster)
 
     def prepare_data(self) -> None:
         """Build the label cache unless a finished one is there (then only check it matches)."""
@@ -103,6 +106,7 @@ class NuScenesDataModule(BevDataModule):
             tasks=self.tasks,
             include_emergency=self.include_emergency,
             cameras=self.cameras,
+            box_raster=self.box_raster,
             progress=progress,
         )
 

@@ -56,18 +56,18 @@ def box_labels(boxes, translation: np.ndarray, yaw: float, include_emergency: bo
     return out
 
 
-def vehicle_planes(boxes: list[BoxLabel], grid: BevGrid) -> tuple[np.ndarray, np.ndarray]:
+def vehicle_planes(boxes: list[BoxLabel], grid: BevGrid, *, box_raster: str) -> tuple[np.ndarray, np.ndarray]:
     """Vehicle masks for every min_visibility at once, so one cache serves vis > 0 % and vis > 40 %.
 
-    Returns (planes [4, X, Y] uint8 {0,1}: plane k-1 = vehicle_labels(boxes, grid, k)[0], i.e. the
+    Returns (planes [4, X, Y] uint8 {0,1}: plane k-1 = vehicle_labels(boxes, grid, k, box_raster)[0], i.e. the
     vehicles with token >= k; visibility [X, Y] as vehicle_labels draws it).
     """
-    _, visibility = vehicle_labels(boxes, grid, min_visibility=1)
+    _, visibility = vehicle_labels(boxes, grid, min_visibility=1, box_raster=box_raster)
     # A cell is in plane k-1 when some box with token >= k covers it, i.e. when the highest token
     # covering it is >= k: draw the boxes by increasing token (later ones overwrite) and threshold.
     highest = np.zeros(grid.shape, dtype=np.uint8)
     for box in sorted(boxes, key=lambda b: int(b.visibility)):
-        fill_polygon(highest, box.footprint, grid, int(box.visibility))
+        fill_polygon(highest, box.footprint, grid, int(box.visibility), box_raster)
     planes = np.stack([(highest >= level) for level in VISIBILITY_LEVELS]).astype(np.uint8)
     return planes, visibility
 

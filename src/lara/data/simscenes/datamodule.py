@@ -35,6 +35,7 @@ class SimScenesDataModule(BevDataModule):
         cache_dir=None,
         render_processes: int | None = None,
         min_visibility: int = 1,
+        box_raster: str = "centre",
         calibration_jitter: bool = True,
         jitter_rotation_deg: float = 0.5,
         jitter_translation_cm: float = 2.0,
@@ -46,7 +47,7 @@ class SimScenesDataModule(BevDataModule):
         self.sizes = {"train": num_train, "val": num_val, "test": num_test}
         self.options = dict(
             seed=seed, image_size=self.image_size, grid=self.grid, tasks=self.tasks, rig=rig, cameras=names,
-            min_visibility=min_visibility, calibration_jitter=calibration_jitter,
+            min_visibility=min_visibility, box_raster=box_raster, calibration_jitter=calibration_jitter,
             jitter_rotation_deg=jitter_rotation_deg, jitter_translation_cm=jitter_translation_cm,
             scene=None if scene is None else dict(scene), cache_dir=cache_dir, render_processes=render_processes,
         )

@@ -26,6 +26,7 @@ import torch
 from torch.utils.data import Dataset
 
 from lara.data.batch import check_tasks, normalise_image
+from lara.data.bev import check_box_raster
 from lara.data.simscenes.labels import scene_labels, visibility_tokens
 from lara.data.simscenes.layout import SceneOptions, World, generate_world
 from lara.data.simscenes.renderer import Rendering, render
@@ -54,6 +55,7 @@ class SimScenes(Dataset):
         cameras: optional subset of the rig's cameras (names, in the order wanted).
         min_visibility: vehicles with a lower nuScenes token (1..4) are left out of `bev`
             (the visibility map keeps them).
+        box_raster: "centre" or "lss", the rule drawing vehicle boxes (lara.data.bev).
         calibration_jitter: per-sample calibration noise, std `jitter_rotation_deg` on yaw, pitch
             and roll and `jitter_translation_cm` on the translation.
         scene: SceneOptions or mapping of its fields (densities, layouts, ranges, lightings).
@@ -73,6 +75,7 @@ class SimScenes(Dataset):
         rig: str = "nuscenes",
         cameras=None,
         min_visibility: int = 1,
+        box_raster: str = "centre",
         calibration_jitter: bool = True,
         jitter_rotation_deg: float = 0.5,
         jitter_translation_cm: float = 2.0,
@@ -100,6 +103,7 @@ class SimScenes(Dataset):
         if not 1 <= int(min_visibility) <= 4:
             raise ValueError(f"min_visibility must be a nuScenes token in 1..4, got {min_visibility}")
         self.min_visibility = int(min_visibility)
+        self.box_raster = check_box_raster(box_raster)
         if jitter_rotation_deg < 0 or jitter_translation_cm < 0:
             raise ValueError(f"calibration jitter must be >= 0, got {jitter_rotation_deg} deg, {jitter_translation_cm} cm")
         self.jitter = Jitter(float(jitter_rotation_deg), float(jitter_translation_cm)) if calibration_jitter else None
@@ -124,6 +128,7 @@ class SimScenes(Dataset):
             "rig": self.rig,
             "cameras": list(self.cameras),
             "min_visibility": self.min_visibility,
+            "box_raster": self.box_raster,
             "jitter": None if self.jitter is None else asdict(self.jitter),
             "scene": self.scene_options.as_dict(),
         }
@@ -169,7 +174,7 @@ class SimScenes(Dataset):
         """
         intrinsics, cam_to_ego, rendering = self.render_world(scene, rng)
         tokens = visibility_tokens(rendering)
-        vehicle, drivable, visibility = scene_labels(scene, tokens, self.grid, self.min_visibility)
+        vehicle, drivable, visibility = scene_labels(scene, tokens, self.grid, self.min_visibility, self.box_raster)
         return {
             "scene": scene,
             "rendering": rendering,

@@ -26,9 +26,12 @@ def visibility_tokens(rendering: Rendering) -> np.ndarray:
     return tokens
 
 
-def scene_labels(scene: Scene, tokens: np.ndarray, grid: BevGrid, min_visibility: int = 1):
-    """(vehicle [X, Y] uint8, drivable [X, Y] uint8, visibility [X, Y] uint8) of a scene in the ego frame."""
+def scene_labels(scene: Scene, tokens: np.ndarray, grid: BevGrid, min_visibility: int = 1, box_raster: str = "centre"):
+    """(vehicle [X, Y] uint8, drivable [X, Y] uint8, visibility [X, Y] uint8) of a scene in the ego frame.
+
+    Vehicle boxes and the visibility map follow `box_raster` (lara.data.bev); the drivable area
+    always the cell-centre rule."""
     boxes = [BoxLabel(obj.footprint(), int(tokens[k])) for k, obj in enumerate(scene.objects) if obj.vehicle]
-    vehicle, visibility = vehicle_labels(boxes, grid, min_visibility)
+    vehicle, visibility = vehicle_labels(boxes, grid, min_visibility, box_raster)
     drivable = rasterise_polygons(scene.drivable, grid)
     return vehicle, drivable, visibility
