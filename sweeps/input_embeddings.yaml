@@ -3,6 +3,7 @@
 #   python src/train.py -m sweep=input_embeddings data.dataroot=/path/to/nuscenes launcher=slurm
 #   python src/report.py multirun/input_embeddings
 # Paper: rays 35.4; rays + cam idx + Fourier 34.4; cam idx + Fourier 32.3; Fourier 30.5; PETR 34.8.
+# Total batch 8: data.total_batch of the paper experiments, reached by gradient accumulation on any device count.
 sweep_name: input_embeddings
 
 hydra:

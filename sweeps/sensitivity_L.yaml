@@ -2,6 +2,7 @@
 # Paper Fig. 3, paper scale: sensitivity to the self-attention layers L (nuScenes Setting 2, vis > 0 %).
 #   python src/train.py -m sweep=sensitivity_L data.dataroot=/path/to/nuscenes launcher=slurm
 # Paper: no clear trend in L. The figure gives no numbers; the values below span its range.
+# Total batch 8: data.total_batch of the paper experiments, reached by gradient accumulation on any device count.
 sweep_name: sensitivity_L
 
 hydra:

@@ -2,6 +2,7 @@
 # Paper Fig. 3, paper scale: sensitivity to the number of latents N (nuScenes Setting 2, vis > 0 %).
 #   python src/train.py -m sweep=sensitivity_N data.dataroot=/path/to/nuscenes launcher=slurm
 # Paper: IoU rises with N; N=512 needs 32 GB GPUs. The figure gives no numbers; the values below span its range.
+# Total batch 8: data.total_batch of the paper experiments, reached by gradient accumulation on any device count.
 sweep_name: sensitivity_N
 
 hydra:

@@ -4,6 +4,7 @@
 #   python src/train.py -m sweep=settings_visibility data.dataroot=/path/to/nuscenes launcher=slurm
 #   python src/report.py multirun/settings_visibility
 # Paper (nuScenes val): Setting 2 vis>0 35.4, Setting 1 vis>40 41.4, Setting 2 vis>40 38.9.
+# Total batch 8: data.total_batch of the paper experiments, reached by gradient accumulation on any device count.
 sweep_name: settings_visibility
 
 hydra:

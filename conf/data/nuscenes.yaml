@@ -22,7 +22,8 @@ box_raster: lss            # lss (official code: LaRa / Lift-Splat / CVT labels)
                            # (lara/data/bev.py; docs/paper_fidelity.md); the default cache dir of centre lacks "-lss"
 include_emergency: true    # false = CVT's vehicle class without vehicle.emergency.*
 auto_prepare: true         # build a missing label cache in prepare_data() instead of failing
-batch_size: 2
+batch_size: 2              # per device
+total_batch: null          # samples per optimizer step (null: not enforced); reached by gradient accumulation
 val_batch_size: null
 num_workers: 4
 pin_memory: true

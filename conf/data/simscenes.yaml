@@ -23,7 +23,8 @@ scene: null                # null = defaults of lara.data.simscenes.layout.Scene
 # settings is never reused); null = render on the fly in the DataLoader workers.
 cache_dir: ${oc.env:LARA_CACHE,${hydra:runtime.cwd}/.cache}/simscenes
 render_processes: null     # processes rendering the cache (null = all cores)
-batch_size: 4
+batch_size: 4              # per device
+total_batch: null          # samples per optimizer step (null: not enforced); reached by gradient accumulation
 val_batch_size: null       # null = batch_size
 num_workers: 0             # samples come from memory: workers only add start-up time on a laptop
 pin_memory: false

@@ -5,3 +5,4 @@ name: mobilenetv3_small_100
 pretrained: false
 checkpoint: null
 out_channels: 128
+backbone_kwargs: null      # timm.create_model arguments (timm's defaults)

@@ -6,3 +6,7 @@ name: efficientnet_b4
 pretrained: true
 checkpoint: null
 out_channels: 128
+backbone_kwargs:           # timm.create_model arguments, as the official encoder (efficientnet_pytorch) has them
+  bn_eps: 1.0e-3           # (official code: 1e-3; timm's default 1e-5)
+  bn_momentum: 0.01        # PyTorch convention, = 1 - TF's 0.99 (official code; timm's default 0.1)
+  drop_path_rate: 0.2      # stochastic depth, scaled by block index (official code: drop_connect_rate 0.2)

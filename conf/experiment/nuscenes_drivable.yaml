@@ -11,3 +11,5 @@ defaults:
 name: nuscenes_drivable
 data:
   tasks: [drivable]
+# (paper, supplementary: the learning rate divided by 10 after 15 epochs)
+scheduler: {name: step, warmup_steps: 0, step_size_epochs: 15, gamma: 0.1}

@@ -1,31 +1,51 @@
 # @package _global_
 # Paper Table 1 / Table 2 reference: nuScenes Setting 2 (100 m x 100 m at 0.5 m), vis > 0 %.
-# Reported vehicle IoU: 35.4 (LaRa), 32.1 (Lift-Splat). Paper recipe: 4 GPUs x batch 2, 30 epochs,
-# AdamW lr 5e-4 constant, weight decay 1e-7, EfficientNet-B4 ImageNet-pretrained, fp32.
+# Reported vehicle IoU: 35.4 (LaRa), 32.1 (Lift-Splat). Paper recipe: 4 GPUs x batch 2 = total
+# batch 8, 30 epochs, AdamW lr 5e-4 constant, weight decay 1e-7, EfficientNet-B4 ImageNet-pretrained,
+# fp32. Where the paper and the official code disagree this follows the official code (comments
+# say which; docs/paper_fidelity.md has the table). A choice given on the command line wins; the
+# run then says at start which keys left the recipe and records them in metrics.json.
 # Run:  python src/train.py data=nuscenes data.dataroot=/path/to/nuscenes experiment=paper_setting2_vis0 trainer=ddp trainer.devices=4
 defaults:
   - override /data: nuscenes
   - override /grid: setting2
   - override /encoder: efficientnet_b4
+  - override /trainability: paper   # latents N(0, 0.02), non-residual decoder, no azimuth bias
 
 name: paper_setting2_vis0
 data:
-  image_size: [224, 480]
+  image_size: [224, 480]   # (paper: 224 x 480)
   min_visibility: 1
-  batch_size: 2            # per GPU; x 4 GPUs = the paper's 8
+  box_raster: lss          # (official code: Lift-Splat's rounded corners + cv2.fillPoly)
+  batch_size: 2            # per device (paper: 2 per GPU)
+  total_batch: 8           # (paper: 4 GPUs x 2); other device counts accumulate gradients to reach it
   num_workers: 4
-embed_dim: 128
-latents: {N: 256, M: 256, L: 4, cross_heads: 32, self_heads: 16, init_std: 0.02, mlp_ratio: 1.0}
-decoder: {heads: 16, residual: false, query_dim: 256, query_downsample: 1, bev_cnn_width: 64}
-azimuth_bias: {kappa: 0.0, learned: false, fade_steps: 0}
-optim: {lr: 5.0e-4, weight_decay: 1.0e-7, pos_weight: 2.13}
-scheduler: {name: constant, warmup_steps: 0}
+embed_dim: 128             # MLP_ray width (paper: 128)
+latents:
+  N: 256                   # (paper: 256)
+  M: 256                   # (official code: 256)
+  L: 4                     # (official code: 4)
+  cross_heads: 32          # (paper: 32)
+  self_heads: 16           # (official code: 16)
+  mlp_ratio: 1.0           # (official code: MLP hidden width = d_model)
+decoder:
+  heads: 16                # (official code: 16)
+  query_dim: 256           # MLP_bev width (official code: 256; paper: 128)
+  query_downsample: 1      # one query per cell (official code)
+  bev_cnn_width: 64        # (official code: the Lift-Splat BEV CNN, 64)
+azimuth_bias: {learned: false, fade_steps: 0}   # kappa comes from trainability=paper (0: off)
+optim:
+  lr: 5.0e-4               # (paper: 5e-4; official code later: 1e-3)
+  weight_decay: 1.0e-7     # (paper: 1e-7; official code later: 1e-5)
+  pos_weight: 2.13         # (official code: from Lift-Splat)
+scheduler: {name: constant, warmup_steps: 0}   # (paper: constant; official code later: StepLR 20 epochs x 0.1)
 metrics:
   distance_bands: [[0, 20], [20, 35], [35, 50]]
 max_minutes: null
+matmul_precision: highest  # true fp32 (paper: fp32 on V100s); matmul_precision=high allows TF32 on Ampere+
 trainer:
-  max_epochs: 30
+  max_epochs: 30           # (paper: 30)
   max_steps: -1
-  precision: 32            # the paper trained in fp32; trainer=gpu/ddp default to bf16
-  gradient_clip_val: null
+  precision: 32            # (paper: fp32); trainer=gpu/ddp default to bf16
+  gradient_clip_val: null  # (official code: none)
   log_every_n_steps: 50

@@ -1,4 +1,5 @@
 # W&B sweep equivalent of sweeps/query_embeddings.yaml (same grid; tests keep the two in step).
+# Total batch 8, from the paper experiment (data.total_batch; gradient accumulation on any device count).
 #   wandb sweep sweeps/wandb/query_embeddings.yaml          # prints <entity>/<project>/<sweep id>
 #   wandb agent <entity>/<project>/<sweep id>   # run on as many machines as you like
 # Each agent run is a single `python src/train.py sweep=... key=value` run (no -m), logged online.

@@ -33,6 +33,7 @@ class BevDataModule(L.LightningDataModule):
         val_batch_size: int | None = None,
         num_workers: int = 0,
         pin_memory: bool = False,
+        total_batch: int | None = None,
     ):
         super().__init__()
         self.grid = BevGrid.from_config(grid)
@@ -46,6 +47,8 @@ class BevDataModule(L.LightningDataModule):
         if batch_size <= 0:
             raise ValueError(f"data.batch_size must be > 0, got {batch_size}")
         self.batch_size = int(batch_size)
+        # Samples an optimizer step averages over; the Trainer reaches it (lara.training.total_batch).
+        self.total_batch = None if total_batch is None else int(total_batch)
         self.val_batch_size = int(val_batch_size or batch_size)
         self.num_workers = int(num_workers)
         self.pin_memory = bool(pin_memory)

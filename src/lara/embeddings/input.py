@@ -80,16 +80,20 @@ class PluckerEmbedding(RayEmbedding):
 
 
 class CameraIndexEmbedding(nn.Module):
-    """One learned scalar per camera, broadcast over its feature cells (1 ch)."""
+    """One learned scalar per camera, broadcast over its feature cells (1 ch).
+
+    Initialised N(0, init_std): std 1 as the official code (torch.randn); 0.02 re-runs tables
+    measured before the official initialisation was adopted.
+    """
 
     out_dim = 1
 
-    def __init__(self, num_cameras: int):
+    def __init__(self, num_cameras: int, init_std: float = 1.0):
         super().__init__()
         if num_cameras is None or num_cameras < 1:
             raise ValueError(f"cam_idx embedding needs num_cameras >= 1, got {num_cameras}")
         self.num_cameras = num_cameras
-        self.values = nn.Parameter(torch.randn(num_cameras) * 0.02)
+        self.values = nn.Parameter(torch.randn(num_cameras) * float(init_std))
 
     def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8):
         check_geometry(intrinsics, cam_to_ego)

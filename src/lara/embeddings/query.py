@@ -73,9 +73,12 @@ class FourierQuery(_FixedQuery):
 
 
 class LearnedQuery(nn.Module):
-    """X * Y x dim free parameters (dim = 32 in the paper's supplementary)."""
+    """X * Y x dim free parameters (dim = 32 in the paper's supplementary).
 
-    def __init__(self, grid_shape, dim: int = 32, init_std: float = 0.02):
+    Initialised N(0, init_std): std 1 as the official code (torch.randn).
+    """
+
+    def __init__(self, grid_shape, dim: int = 32, init_std: float = 1.0):
         super().__init__()
         self.grid_shape = check_grid_shape(grid_shape)
         self.out_dim = dim

@@ -105,7 +105,9 @@ class ImageEncoder(nn.Module):
     """[N, 3, H, W] -> [N, out_channels, ceil(H / 8), ceil(W / 8)].
 
     pretrained: download timm's ImageNet weights (needs the hub); checkpoint: a local state-dict
-    file of the same timm model, which takes precedence and needs no network.
+    file of the same timm model, which takes precedence and needs no network. backbone_kwargs go
+    to timm.create_model, e.g. {bn_eps: 1e-3, bn_momentum: 0.01, drop_path_rate: 0.2} (the
+    official EfficientNet-B4: TF batch-norm constants, stochastic depth scaled by block index).
     """
 
     stride = 8
@@ -116,12 +118,13 @@ class ImageEncoder(nn.Module):
         pretrained: bool = False,
         checkpoint: str | None = None,
         out_channels: int = 128,
+        backbone_kwargs: dict | None = None,
     ):
         super().__init__()
         use_hub = bool(pretrained) and not checkpoint
         if use_hub:
             _require_hub(name)
-        backbone = timm.create_model(name, pretrained=use_hub)
+        backbone = timm.create_model(name, pretrained=use_hub, **dict(backbone_kwargs or {}))
         self.indices = [_feature_index(backbone, 8, name), _feature_index(backbone, 16, name)]
         # Drop the stages after stride 16 and the classifier: they are never used.
         backbone.prune_intermediate_layers(self.indices, prune_norm=True, prune_head=True)

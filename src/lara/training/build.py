@@ -14,6 +14,7 @@ from lara.data.datamodule import BevDataModule
 from lara.geometry import BevGrid
 from lara.model.lara import LaRa
 from lara.training.module import BevSegmentationModule
+from lara.training.total_batch import accumulate_grad_batches
 
 log = logging.getLogger(__name__)
 
@@ -136,4 +137,6 @@ def trainer_kwargs(cfg: DictConfig) -> dict:
     for key in ("limit_train_batches", "limit_val_batches", "limit_test_batches", "val_check_interval"):
         if t.get(key) is None:
             t.pop(key, None)
+    if cfg.data.get("total_batch") is not None:  # data.total_batch, reached by accumulation
+        t["accumulate_grad_batches"] = accumulate_grad_batches(cfg)
     return t

@@ -25,6 +25,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from lara.training.build import build_datamodule, build_logger, build_module, trainer_kwargs
 from lara.training.callbacks import BevExampleImages
+from lara.training.recipe import recipe_differences
+from lara.training.total_batch import log_total_batch
 
 log = logging.getLogger(__name__)
 
@@ -180,6 +182,8 @@ def train(cfg: DictConfig) -> dict:
         "final": None,
         "test": None,
         "num_params": None,
+        "total_batch": None,  # per device x devices x nodes x accumulation, set when the Trainer exists
+        "recipe_differences": recipe_differences(cfg, choices.get("experiment")),  # None: not a paper experiment
         "train_samples_per_s": None,
         "wall_time_s": None,
         "global_step": 0,
@@ -252,6 +256,7 @@ def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: dict) -> dict
     if cfg.max_minutes:
         kwargs["max_time"] = {"minutes": float(cfg.max_minutes)}
     trainer = L.Trainer(**kwargs, logger=logger, callbacks=callbacks, default_root_dir=str(output_dir))
+    record["total_batch"] = log_total_batch(trainer, dm.batch_size, log)
 
     fit_start = time.time()
     trainer.fit(module, datamodule=dm, ckpt_path=str(ckpt_path) if ckpt_path else None, weights_only=False)
@@ -266,7 +271,7 @@ def _fit(cfg: DictConfig, output_dir: Path, choices: dict, record: dict) -> dict
     out = {
         "global_step": int(trainer.global_step),
         "epochs": int(trainer.current_epoch),
-        "train_samples_per_s": trainer.global_step * dm.batch_size * trainer.world_size / max(fit_time, 1e-9),
+        "train_samples_per_s": trainer.global_step * record["total_batch"] / max(fit_time, 1e-9),
         "fit_time_s": fit_time,
         "final": _clean(module.history[-1]) if module.history else None,
         "best": _clean(module.best_val()),

@@ -1,0 +1,210 @@
+"""experiment=paper_* trains the paper's recipe, or says where it does not (issue 12)."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose as hydra_compose
+from hydra import initialize_config_dir
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import OmegaConf, open_dict
+
+from conftest import CONF, REPO, compose
+from lara.geometry import BevGrid
+from lara.training.recipe import PAPER_EXPERIMENTS, recipe_differences
+from lara.training.total_batch import accumulate_grad_batches, accumulation, count_devices
+
+PAPER = [e for e in PAPER_EXPERIMENTS if e.startswith("paper_")] + ["nuscenes_drivable"]
+WAYS = {"alone": [], "ddp4": ["trainer=ddp", "trainer.devices=4"], "slurm": ["launcher=slurm"]}
+
+
+def compose_resolved(overrides):
+    """A config as the job sees it, ${hydra:...} interpolations (launcher=slurm) included."""
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = hydra_compose(config_name="train", overrides=list(overrides), return_hydra_config=True)
+    HydraConfig.instance().set_config(cfg)
+    try:
+        with open_dict(cfg):
+            del cfg["hydra"]
+        OmegaConf.resolve(cfg)
+    finally:
+        HydraConfig.instance().cfg = None  # later tests run outside any Hydra job
+    return cfg
+
+
+@pytest.mark.parametrize("way", sorted(WAYS))
+@pytest.mark.parametrize("experiment", PAPER)
+def test_paper_experiments_total_batch_8_fp32_lss_and_no_trainability_option(experiment, way):
+    cfg = compose_resolved([f"experiment={experiment}", "data.dataroot=/nonexistent", *WAYS[way]])
+    devices = {"alone": 1, "ddp4": 4, "slurm": 4}[way]
+    accumulate = accumulate_grad_batches(cfg)
+    assert cfg.data.batch_size * devices * (cfg.trainer.num_nodes if way == "slurm" else 1) * accumulate == 8
+    assert (cfg.data.total_batch, accumulate) == (8, {1: 4, 4: 1}[devices])
+    assert cfg.matmul_precision == "highest" and cfg.trainer.precision == 32
+    assert cfg.data.box_raster == "lss"
+    assert (cfg.latents.init_std, cfg.decoder.residual, cfg.azimuth_bias.kappa) == (0.02, False, 0.0)
+    assert (cfg.azimuth_bias.learned, cfg.azimuth_bias.fade_steps) == (False, 0)
+    assert recipe_differences(cfg, experiment) == {}
+
+
+def test_nuscenes_defaults_to_the_official_box_rule_and_simscenes_keeps_the_centre_rule():
+    assert compose(["data=nuscenes", "data.dataroot=/x"]).data.box_raster == "lss"
+    assert compose([]).data.box_raster == "centre"
+    assert compose([]).data.get("total_batch") is None
+
+
+def test_drivable_experiment_divides_the_learning_rate_by_10_after_15_epochs():
+    from lara.training.module import BevSegmentationModule
+
+    cfg = compose(["experiment=nuscenes_drivable", "data.dataroot=/x"])
+    assert (cfg.scheduler.name, cfg.scheduler.step_size_epochs, cfg.scheduler.gamma) == ("step", 15, 0.1)
+    module = BevSegmentationModule(model=torch.nn.Linear(2, 2), tasks=("drivable",), grid=BevGrid.from_config(cfg.grid),
+                                   scheduler="step", warmup_steps=0, step_size_epochs=15, gamma=0.1, lr=5e-4,
+                                   weight_decay=0.0, pos_weight=2.13, distance_bands=[(0, 50)])
+    trainer = type("FakeTrainer", (), {"estimated_stepping_batches": 100, "current_epoch": 0})()
+    module.trainer = trainer
+    [opt], [sched] = module.configure_optimizers()
+    lrs = {}
+    for epoch in (0, 14, 15, 29):
+        trainer.current_epoch = epoch
+        lrs[epoch] = sched["scheduler"].lr_lambdas[0](0) * 5e-4
+    assert lrs[0] == lrs[14] == pytest.approx(5e-4) and lrs[15] == lrs[29] == pytest.approx(5e-5)
+
+
+# ----------------------------------------------------------------------------- total batch
+
+
+def test_total_batch_uses_the_configured_device_count_and_accumulates():
+    assert count_devices(4, "gpu") == 4  # an int is taken as given, whatever is visible
+    assert count_devices("0,1", "gpu") == 2 and count_devices([0, 1, 2], "gpu") == 3
+    assert count_devices("auto", "cpu") == 1
+    assert count_devices("auto", "gpu") == torch.cuda.device_count()
+    assert [accumulation(8, 2, d) for d in (1, 2, 4)] == [4, 2, 1]
+    assert accumulation(8, 2, 2, num_nodes=2) == 1 and accumulation(None, 2, 3) == 1
+
+
+def test_unreachable_total_batch_is_refused_naming_the_three_numbers():
+    with pytest.raises(ValueError, match=r"data.total_batch=8 cannot be reached: data.batch_size=2 x 3 devices"):
+        accumulation(8, 2, 3)
+    cfg = compose(["experiment=paper_setting2_vis0", "data.dataroot=/x", "trainer=ddp", "trainer.devices=8"])
+    with pytest.raises(ValueError, match=r"total_batch=8 .*batch_size=2 x 8 devices x 1 nodes = 16"):
+        accumulate_grad_batches(cfg)
+
+
+def test_paper_scale_sweeps_inherit_total_batch_8():
+    for path in sorted((REPO / "sweeps").glob("*.yaml")):
+        if path.stem.endswith("_cpu"):
+            continue
+        params = OmegaConf.load(path).hydra.sweeper.params
+        first = [f"{k}={str(v).split(',')[0]}" for k, v in params.items()]
+        cfg = compose([f"sweep={path.stem}", *first, "data.dataroot=/x"])
+        assert cfg.data.total_batch == 8 and accumulate_grad_batches(cfg) * cfg.data.batch_size == 8, path.name
+
+
+# ----------------------------------------------------------------------------- the user's choices
+
+
+def test_a_command_line_choice_wins_over_the_experiment_and_is_reported():
+    cfg = compose(["trainability=azimuth", "experiment=paper_setting2_vis0", "data.dataroot=/x"])
+    assert cfg.azimuth_bias.kappa == 16.0  # honoured, not silently dropped
+    assert recipe_differences(cfg, "paper_setting2_vis0") == {"azimuth_bias.kappa": {"recipe": 0.0, "run": 16.0}}
+    cfg = compose(["experiment=paper_setting1_vis40", "latents.N=64", "data.box_raster=centre", "data.dataroot=/x"])
+    assert recipe_differences(cfg, "paper_setting1_vis40") == {
+        "data.box_raster": {"recipe": "lss", "run": "centre"},
+        "latents.N": {"recipe": 256, "run": 64},
+    }
+    assert recipe_differences(compose([]), None) is None  # the CPU demo has no paper recipe
+
+
+def test_a_changed_recipe_is_printed(caplog):
+    cfg = compose(["experiment=paper_setting2_vis0", "trainability=all", "data.dataroot=/x"])
+    with caplog.at_level("WARNING", logger="lara.training.recipe"):
+        diff = recipe_differences(cfg, "paper_setting2_vis0")
+    assert sorted(diff) == ["azimuth_bias.kappa", "decoder.residual", "latents.init_std"]
+    assert "the recipe is no longer the paper's: azimuth_bias.kappa=16.0 (paper recipe: 0.0)" in caplog.text
+
+
+def test_metrics_json_records_the_total_batch_the_trainer_steps_on(in_tmp):
+    from lara.training.run import train
+
+    cfg = compose(["experiment=tiny", "trainer.max_steps=1", "run_test=false", "data.total_batch=4"])
+    record = train(cfg)
+    saved = json.loads((in_tmp / "metrics.json").read_text())
+    assert record["status"] == "ok" and (saved["total_batch"], saved["recipe_differences"]) == (4, None)
+    assert saved["global_step"] == 1  # one optimizer step = 2 batches of 2
+
+
+def test_wrong_box_raster_is_refused_naming_key_value_and_choices(tmp_path):
+    from lara.data.simscenes import SimScenesDataModule
+    from lara.training.build import build_datamodule
+
+    from hydra.errors import InstantiationException
+
+    cfg = compose(["experiment=tiny", "data.box_raster=fillpoly"])
+    with pytest.raises(InstantiationException, match=re.escape("data.box_raster='fillpoly'") + r".*\['lss', 'centre'\]"):
+        build_datamodule(cfg)
+    cfg = compose(["data=nuscenes", f"data.dataroot={tmp_path}", "data.box_raster=fillpoly"])
+    with pytest.raises(InstantiationException, match=re.escape("data.box_raster='fillpoly'")):
+        build_datamodule(cfg)
+    assert SimScenesDataModule  # the SimScenes check runs at construction, before any rendering
+
+
+def test_a_cache_of_the_other_box_rule_is_refused_naming_both(tmp_path):
+    from test_nuscenes_errors import module, root  # noqa: F401
+    from test_nuscenes_fixture import make_dataroot
+    from lara.data.nuscenes.cache import CacheMismatch
+
+    data = make_dataroot(tmp_path / "nuscenes")
+    cache = tmp_path / "cache"
+    module(data, cache_dir=cache, box_raster="centre").prepare_cache(progress=False)
+    with pytest.raises(CacheMismatch, match=r"box_raster: cache has 'centre', wanted 'lss'.*data.cache_dir"):
+        module(data, cache_dir=cache, box_raster="lss").prepare_data()
+    # The default cache folders of the two rules are apart, so switching rule never collides.
+    a, b = (module(data, box_raster=r).cache_dir for r in ("lss", "centre"))
+    assert a != b and a.name.endswith("-lss")
+
+
+def test_simscenes_cache_key_records_the_box_rule():
+    from lara.data.simscenes.dataset import SimScenes
+
+    keys = {r: SimScenes(num_samples=0, box_raster=r).cache_key() for r in ("centre", "lss")}
+    assert keys["centre"] != keys["lss"]
+
+
+# ----------------------------------------------------------------------------- encoder and embeddings
+
+
+def test_b4_has_the_official_batch_norm_and_stochastic_depth():
+    cfg = compose(["experiment=paper_setting2_vis0", "data.dataroot=/x", "encoder.pretrained=false"])
+    from hydra.utils import instantiate
+
+    enc = instantiate(cfg.encoder)
+    bns = [m for m in enc.backbone.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert bns and all(m.eps == 1e-3 and m.momentum == 0.01 for m in bns)
+    rates = [b.drop_path.drop_prob for b in enc.backbone.blocks.modules() if hasattr(b, "drop_path") and hasattr(b.drop_path, "drop_prob")]
+    assert rates == sorted(rates) and rates[0] < 0.01 and 0.1 < rates[-1] < 0.2  # 0.2 x block index / 32 blocks
+
+
+def test_pretrained_b4_offline_fails_fast():
+    import time
+
+    from lara.model.image_encoder import ImageEncoder
+
+    start = time.time()
+    with pytest.raises(RuntimeError, match="encoder.checkpoint="):
+        ImageEncoder("efficientnet_b4", pretrained=True, backbone_kwargs={"bn_eps": 1e-3})
+    assert time.time() - start < 30
+
+
+def test_learned_query_and_camera_index_start_from_randn_std_1():
+    from hydra.utils import instantiate
+
+    torch.manual_seed(0)
+    query = instantiate(compose(["query=learned"]).query, grid_shape=(100, 100))
+    cam = instantiate(compose(["input_emb=cam_idx"]).input_emb, num_cameras=6000)
+    for values in (query.table, cam.values):
+        assert abs(float(values.std()) - 1.0) < 0.05
