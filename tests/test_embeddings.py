@@ -112,7 +112,8 @@ def two_cameras_one_centre(case: str):
     cell (i, j) sees A's (i, j + 3) and the two views overlap on w - 3 columns.
     """
     h, w = 5, 8
-    k = np.array([[40.0, 0.0, 8 * 3.5 + 3.5], [0.0, 40.0, 8 * 2 + 3.5], [0.0, 0.0, 1.0]])
+    # Principal point midway between the pixels the cells see (cell j sees pixel 8 j): (8 (w-1)/2, 8 (h-1)/2).
+    k = np.array([[40.0, 0.0, 8 * 3.5], [0.0, 40.0, 8 * 2], [0.0, 0.0, 1.0]])
     t = (1.2, -0.3, 1.6)
     pose_a = rigid_transform(camera_rotation(35.0, 2.0, 0.0), t)
     if case == "rolled":

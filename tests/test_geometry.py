@@ -42,8 +42,8 @@ def as_batch(k: np.ndarray, cam_to_ego: np.ndarray):
 @pytest.mark.parametrize("name", list(RIG))
 def test_principal_ray_points_along_the_camera_yaw(name):
     t, yaw, pitch, roll, fx, cx, cy = RIG[name]
-    # Put the principal point on the centre of feature cell (row 14, column 30) at stride 8.
-    k = intrinsics(fx * 0.3, 8 * 30 + 3.5, 8 * 14 + 3.5)
+    # Put the principal point on the pixel feature cell (row 14, column 30) sees at stride 8.
+    k = intrinsics(fx * 0.3, 8 * 30, 8 * 14)
     cam_to_ego = rigid_transform(camera_rotation(yaw, pitch, roll), t)
     dirs = ray_directions(*as_batch(k, cam_to_ego), 28, 60, 8)[0, 0]  # [h, w, 3]
     principal = dirs[14, 30].numpy()
@@ -55,7 +55,7 @@ def test_principal_ray_points_along_the_camera_yaw(name):
 
 def test_cam_front_principal_ray_is_ego_forward():
     t, yaw, pitch, roll, fx, cx, cy = RIG["CAM_FRONT"]
-    k = intrinsics(fx, 8 * 100 + 3.5, 8 * 60 + 3.5)
+    k = intrinsics(fx, 8 * 100, 8 * 60)
     cam_to_ego = rigid_transform(camera_rotation(yaw, pitch, roll), t)
     principal = ray_directions(*as_batch(k, cam_to_ego), 112, 200, 8)[0, 0, 60, 100].numpy()
     # Within half a degree of +x: the rig's 0.3 deg yaw and pitch.
@@ -66,33 +66,38 @@ def test_cam_front_principal_ray_is_ego_forward():
     assert right[1] < -0.3 and below[2] < -0.2
 
 
-def test_feature_cell_centres_use_the_half_pixel_offset():
+def test_feature_cell_pixels_are_stride_times_index_plus_the_encoder_offset():
+    # Offset 0 is the measured receptive-field centre of the shipped encoders (test_paper_fidelity.py).
     centres = feature_pixel_centres(2, 3, 8)  # [h, w, (u, v)]
-    assert centres[0, 0].tolist() == [3.5, 3.5]
-    assert centres[1, 2].tolist() == [8 * 2 + 3.5, 8 * 1 + 3.5]
+    assert centres[0, 0].tolist() == [0.0, 0.0]
+    assert centres[1, 2].tolist() == [8 * 2, 8 * 1]
+    assert feature_pixel_centres(2, 3, 8, 3.5)[1, 2].tolist() == [8 * 2 + 3.5, 8 * 1 + 3.5]  # the older tables
     # Stride 1 is the identity on pixel centres.
     assert feature_pixel_centres(2, 2, 1)[1, 1].tolist() == [1.0, 1.0]
 
 
-def test_ray_of_a_feature_cell_goes_through_its_centre_pixel():
+@pytest.mark.parametrize("offset", [0.0, 3.5])
+def test_ray_of_a_feature_cell_goes_through_the_pixel_it_sees(offset):
     k = intrinsics(100.0, 40.0, 30.0)
     cam_to_ego = rigid_transform(camera_rotation(0.0), (0.0, 0.0, 0.0))
-    d = ray_directions(*as_batch(k, cam_to_ego), 4, 5, 8)[0, 0, 1, 2].numpy()
-    # Cell (row 1, column 2) covers pixels 16..23 x 8..15: centre (19.5, 11.5), not (16, 8).
+    d = ray_directions(*as_batch(k, cam_to_ego), 4, 5, 8, offset)[0, 0, 1, 2].numpy()
+    # Cell (row 1, column 2) sees pixel (16, 8) + offset, its receptive-field centre.
     uv, depth = project_points(d[None] * 10.0, k, cam_to_ego)
     assert depth[0] > 0
-    np.testing.assert_allclose(uv[0], [19.5, 11.5], atol=1e-9)
+    np.testing.assert_allclose(uv[0], [16 + offset, 8 + offset], atol=1e-9)
 
 
-def test_rays_are_unchanged_when_the_image_is_resized_with_its_intrinsics():
+@pytest.mark.parametrize("big_offset", [0.0, 7.5])
+def test_rays_are_unchanged_when_the_image_is_resized_with_its_intrinsics(big_offset):
     t, yaw, pitch, roll, fx, cx, cy = RIG["CAM_FRONT_LEFT"]
     k_big = intrinsics(fx, cx, cy)
     cam_to_ego = rigid_transform(camera_rotation(yaw, pitch, roll), t)
-    # Halve a 1600 x 896 image: its stride-16 cells are the stride-8 cells of the 800 x 448 one.
+    # Halve a 1600 x 896 image: pixel p of the big image is pixel 0.5 (p + 0.5) - 0.5 of the
+    # 800 x 448 one, so stride-16 cell u seeing 16 u + o is stride-8 cell u seeing 8 u + (o - 0.5) / 2.
     half = ResizeCrop(scale_x=0.5, scale_y=0.5, resized_hw=(448, 800), crop_top=0, crop_left=0, out_hw=(448, 800))
     k_small = adjust_intrinsics(k_big, half)
-    rays_big = ray_directions(*as_batch(k_big, cam_to_ego), 56, 100, 16)
-    rays_small = ray_directions(*as_batch(k_small, cam_to_ego), 56, 100, 8)
+    rays_big = ray_directions(*as_batch(k_big, cam_to_ego), 56, 100, 16, big_offset)
+    rays_small = ray_directions(*as_batch(k_small, cam_to_ego), 56, 100, 8, (big_offset - 0.5) / 2)
     torch.testing.assert_close(rays_small, rays_big, atol=1e-12, rtol=0)
 
 

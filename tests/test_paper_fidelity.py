@@ -208,3 +208,85 @@ def test_learned_query_and_camera_index_start_from_randn_std_1():
     cam = instantiate(compose(["input_emb=cam_idx"]).input_emb, num_cameras=6000)
     for values in (query.table, cam.values):
         assert abs(float(values.std()) - 1.0) < 0.05
+
+
+# ----------------------------------------------------------------------------- the pixel a ray goes through
+
+
+def symmetric_encoder(overrides):
+    """An encoder of the config with spatially symmetric weights and its global paths off.
+
+    Every conv averages its window (constant kernel), batch norms are identities and
+    squeeze-excitation is removed: what is left of the receptive field's position is the
+    geometry (padding, strides, the stride-16 upsampling), which is what the ray pixel must match.
+    Random kernels move the |gradient| centroid of a cell by 1-2 px either way (docs/paper_fidelity.md).
+    """
+    from hydra.utils import instantiate
+    from timm.models._efficientnet_blocks import SqueezeExcite
+
+    enc = instantiate(compose([*overrides, "encoder.pretrained=false"]).encoder).eval()
+
+    def strip(module):
+        for name, child in module.named_children():
+            if isinstance(child, SqueezeExcite):
+                setattr(module, name, torch.nn.Identity())
+            else:
+                strip(child)
+
+    strip(enc)
+    with torch.no_grad():
+        for m in enc.modules():
+            if isinstance(m, torch.nn.Conv2d):
+                m.weight.fill_(1.0 / m.weight[0].numel())
+                if m.bias is not None:
+                    m.bias.zero_()
+            elif isinstance(m, torch.nn.BatchNorm2d):
+                m.reset_parameters()
+                m.reset_running_stats()
+    return enc
+
+
+def gradient_centroid(enc, hw, cell) -> tuple[float, float]:
+    """(u, v) centroid of d(sum of output cell `cell` = (row, col)) / d(image)."""
+    x = torch.ones(1, 3, *hw, requires_grad=True)
+    g = torch.autograd.grad(enc(x)[0, :, cell[0], cell[1]].sum(), x)[0][0].sum(0).double()  # [H, W]
+    assert (g >= 0).all() and g.sum() > 0
+    v, u = torch.meshgrid(torch.arange(hw[0]).double(), torch.arange(hw[1]).double(), indexing="ij")
+    return float((g * u).sum() / g.sum()), float((g * v).sum() / g.sum())
+
+
+# (encoder overrides, cells (row, col)) at the paper's 224 x 480: interior cells, whose receptive
+# field the image borders cut about symmetrically (a cell next to the border is pulled inwards).
+ENCODERS = {"cpu": (["encoder=cpu"], [(14, 30), (14, 36)]), "efficientnet_b4": (["encoder=efficientnet_b4"], [(14, 33)])}
+
+
+@pytest.mark.parametrize("name", sorted(ENCODERS))
+def test_the_ray_goes_through_the_receptive_field_centre_of_its_cell(name):
+    from lara.geometry import feature_pixel_centres
+
+    overrides, cells = ENCODERS[name]
+    enc = symmetric_encoder(overrides)
+    pixels = feature_pixel_centres(28, 60, enc.stride, enc.pixel_offset)  # [h, w, (u, v)]: what the rays use
+    for cell in cells:
+        centroid = gradient_centroid(enc, (224, 480), cell)
+        np.testing.assert_allclose(centroid, pixels[cell].tolist(), atol=1.0, err_msg=f"{name} cell {cell}")
+
+
+def test_the_official_stretched_upsampling_moves_the_centre_off_the_ray():
+    enc = symmetric_encoder(["encoder=cpu", "encoder.stride16_resize=stretch"])
+    u, v = gradient_centroid(enc, (224, 480), (14, 30))
+    assert u - 8 * 30 < -2 and v - 8 * 14 < -2  # measured about -3 px in both axes
+
+
+def test_stride16_cell_k_lands_on_stride8_cell_2k():
+    from lara.model.image_encoder import upsample_stride16
+
+    for size8 in ((7, 15), (8, 16)):
+        x16 = torch.zeros(1, 1, 4, 8)
+        x16[0, 0, 2, 3] = 1.0
+        up = upsample_stride16(x16, size8)
+        assert tuple(up.shape[-2:]) == size8
+        assert up[0, 0, 4, 6] == 1.0 and up[0, 0, 4, 5] == up[0, 0, 4, 7] == 0.5
+    # At the CPU demo's 56 x 120 images (7 x 15 over 4 x 8 cells) it is the official resize, bit for bit.
+    x16 = torch.randn(2, 3, 4, 8)
+    assert torch.equal(upsample_stride16(x16, (7, 15)), upsample_stride16(x16, (7, 15), "stretch"))

@@ -165,14 +165,17 @@ def adjust_intrinsics(intrinsics: np.ndarray, op: ResizeCrop) -> np.ndarray:
 # ----------------------------------------------------------------------------- rays (torch)
 
 
-def feature_pixel_centres(h: int, w: int, stride: int, device=None, dtype=torch.float32) -> torch.Tensor:
-    """Image-pixel coordinates (u, v) of the centres of an h x w feature map of the given stride.
+def feature_pixel_centres(
+    h: int, w: int, stride: int, offset: float = 0.0, device=None, dtype=torch.float32
+) -> torch.Tensor:
+    """Image-pixel coordinates (u, v) that the cells of an h x w feature map of the given stride see.
 
-    Feature cell u covers image pixels stride*u .. stride*u + stride - 1, so its centre is
-    stride*u + (stride - 1) / 2 (3.5 for stride 8). The official code used stride*u (a bug).
-    Returns [h, w, 2] (u = column, v = row).
+    Cell u sees pixel stride * u + offset: the centre of its receptive field, which depends on
+    the encoder's padding, not on the pixels the cell "covers". Measured by the gradient of one
+    cell with respect to the image (tests/test_paper_fidelity.py), both shipped timm encoders
+    (symmetric padding) are centred at offset 0, the default; ImageEncoder.pixel_offset holds
+    an encoder's value. Returns [h, w, 2] (u = column, v = row).
     """
-    offset = (stride - 1) / 2.0
     us = torch.arange(w, device=device, dtype=dtype) * stride + offset
     vs = torch.arange(h, device=device, dtype=dtype) * stride + offset
     v, u = torch.meshgrid(vs, us, indexing="ij")
@@ -180,13 +183,13 @@ def feature_pixel_centres(h: int, w: int, stride: int, device=None, dtype=torch.
 
 
 def ray_directions(
-    intrinsics: torch.Tensor, cam_to_ego: torch.Tensor, h: int, w: int, stride: int
+    intrinsics: torch.Tensor, cam_to_ego: torch.Tensor, h: int, w: int, stride: int, offset: float = 0.0
 ) -> torch.Tensor:
-    """Unit ray directions in the ego frame for each feature cell.
+    """Unit ray directions in the ego frame through the pixel each feature cell sees (feature_pixel_centres).
 
     intrinsics [B, C, 3, 3], cam_to_ego [B, C, 4, 4] -> [B, C, h, w, 3].
     """
-    pix = feature_pixel_centres(h, w, stride, device=intrinsics.device, dtype=intrinsics.dtype)
+    pix = feature_pixel_centres(h, w, stride, offset, device=intrinsics.device, dtype=intrinsics.dtype)
     ones = torch.ones_like(pix[..., :1])
     homog = torch.cat([pix, ones], dim=-1)  # [h, w, 3]
     k_inv = torch.linalg.inv(intrinsics)  # [B, C, 3, 3]

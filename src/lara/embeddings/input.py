@@ -3,12 +3,12 @@
 Every embedding has one signature so they can be swapped from the command line:
 
     emb = SomeEmbedding(num_cameras=C, **options)
-    raw = emb(intrinsics [B, C, 3, 3], cam_to_ego [B, C, 4, 4], feat_hw=(h, w), stride=8)
+    raw = emb(intrinsics [B, C, 3, 3], cam_to_ego [B, C, 4, 4], feat_hw=(h, w), stride=8, offset=0.0)
     raw: [B, C, h, w, emb.out_dim]
 
-`intrinsics` are those of the images as fed to the encoder; the feature cell centres follow
-lara.geometry.feature_pixel_centres (half-pixel offset), which is the paper's "K scaled to the
-feature resolution" done without the official integer-coordinate bug.
+`intrinsics` are those of the images as fed to the encoder; feature cell u sees image pixel
+stride * u + offset (lara.geometry.feature_pixel_centres), offset being the encoder's measured
+receptive-field centre (ImageEncoder.pixel_offset).
 """
 
 from __future__ import annotations
@@ -55,10 +55,10 @@ class RayEmbedding(nn.Module):
     def __init__(self, num_cameras: int | None = None):
         super().__init__()
 
-    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8):
+    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0):
         check_geometry(intrinsics, cam_to_ego)
         h, w = feat_hw
-        dirs = ray_directions(intrinsics, cam_to_ego, h, w, stride)  # [B, C, h, w, 3]
+        dirs = ray_directions(intrinsics, cam_to_ego, h, w, stride, offset)  # [B, C, h, w, 3]
         origins = camera_origins(cam_to_ego)[:, :, None, None, :].expand_as(dirs)
         return torch.cat([origins, dirs], dim=-1)
 
@@ -72,8 +72,8 @@ class PluckerEmbedding(RayEmbedding):
 
     out_dim = 9
 
-    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8):
-        rays = super().forward(intrinsics, cam_to_ego, feat_hw, stride)  # [B, C, h, w, 6]
+    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0):
+        rays = super().forward(intrinsics, cam_to_ego, feat_hw, stride, offset)  # [B, C, h, w, 6]
         origins, dirs = rays[..., :3], rays[..., 3:]
         moment = torch.linalg.cross(origins, dirs, dim=-1)
         return torch.cat([rays, moment], dim=-1)
@@ -95,7 +95,7 @@ class CameraIndexEmbedding(nn.Module):
         self.num_cameras = num_cameras
         self.values = nn.Parameter(torch.randn(num_cameras) * float(init_std))
 
-    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8):
+    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0):
         check_geometry(intrinsics, cam_to_ego)
         b, c = intrinsics.shape[:2]
         if c != self.num_cameras:
@@ -120,7 +120,7 @@ class FourierEmbedding(nn.Module):
         self.max_freq = max_freq
         self.out_dim = 2 * (1 + 2 * num_bands)
 
-    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8):
+    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0):
         check_geometry(intrinsics, cam_to_ego)
         b, c = intrinsics.shape[:2]
         h, w = feat_hw
@@ -162,10 +162,10 @@ class PetrEmbedding(nn.Module):
         self.register_buffer("lo", lo, persistent=False)
         self.register_buffer("hi", hi, persistent=False)
 
-    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8):
+    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0):
         check_geometry(intrinsics, cam_to_ego)
         h, w = feat_hw
-        dirs = ray_directions(intrinsics, cam_to_ego, h, w, stride)  # [B, C, h, w, 3]
+        dirs = ray_directions(intrinsics, cam_to_ego, h, w, stride, offset)  # [B, C, h, w, 3]
         origins = camera_origins(cam_to_ego)[:, :, None, None, None, :]  # [B, C, 1, 1, 1, 3]
         points = origins + self.depths.to(dirs)[:, None] * dirs[..., None, :]  # [B, C, h, w, D, 3]
         points = 2.0 * (points - self.lo) / (self.hi - self.lo) - 1.0
@@ -207,5 +207,5 @@ class CompositeEmbedding(nn.Module):
         )
         self.out_dim = sum(p.out_dim for p in self.parts)
 
-    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8):
-        return torch.cat([p(intrinsics, cam_to_ego, feat_hw, stride) for p in self.parts], dim=-1)
+    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0):
+        return torch.cat([p(intrinsics, cam_to_ego, feat_hw, stride, offset) for p in self.parts], dim=-1)

@@ -1,9 +1,15 @@
 """Image encoder E: a timm backbone cut after its stride-16 stage, fused to one stride-8 map.
 
 As in the official LaRa code (EfficientNet-B4 truncated after block 21): the stride-16 map is
-resized (bilinear, align_corners=True) to the stride-8 map's size, concatenated with it, and two
-conv3x3-BN-ReLU give `out_channels` (c = 128). Resizing to the stride-8 size rather than
-scaling by 2 keeps heights such as 56 (7 cells at stride 8, 4 at stride 16) working.
+upsampled (bilinear) onto the stride-8 map, concatenated with it, and two conv3x3-BN-ReLU give
+`out_channels` (c = 128).
+
+With symmetric padding stride-8 cell u is centred on pixel 8u and stride-16 cell k on 16k, so
+stride-8 cell u must read the stride-16 map at k = u / 2. `stride16_resize="centres"` does that
+(align_corners over 2 n16 - 1 cells, the last row / column replicated when the stride-8 map has
+2 n16); "stretch" is the official code's resize to the stride-8 size with align_corners, which
+reads k = u (n16 - 1) / (n8 - 1): the same when n8 = 2 n16 - 1 (e.g. 56 x 120 images), up to
+half a stride-16 cell (8 px) off at the far edge when n8 = 2 n16 (e.g. 224 x 480 images).
 """
 
 from __future__ import annotations
@@ -93,6 +99,21 @@ def load_backbone_checkpoint(model: nn.Module, path: str | os.PathLike) -> None:
     model.load_state_dict({k: state[k] for k in needed}, strict=True)
 
 
+STRIDE16_RESIZES = ("centres", "stretch")
+
+
+def upsample_stride16(x16: torch.Tensor, size8, mode: str = "centres") -> torch.Tensor:
+    """[N, C, h16, w16] -> [N, C, h8, w8]: stride-8 cell u reads the stride-16 map at u / 2 ("centres")."""
+    if mode == "stretch":
+        return F.interpolate(x16, size=tuple(size8), mode="bilinear", align_corners=True)
+    h16, w16 = x16.shape[-2:]
+    up = F.interpolate(x16, size=(2 * h16 - 1, 2 * w16 - 1), mode="bilinear", align_corners=True)
+    pad_h, pad_w = size8[0] - up.shape[-2], size8[1] - up.shape[-1]  # 0 or 1 each (ceil-mode strides)
+    if pad_h or pad_w:
+        up = F.pad(up, (0, pad_w, 0, pad_h), mode="replicate")
+    return up
+
+
 def conv_bn_relu(in_channels: int, out_channels: int) -> nn.Sequential:
     return nn.Sequential(
         nn.Conv2d(in_channels, out_channels, 3, padding=1, bias=False),
@@ -108,6 +129,8 @@ class ImageEncoder(nn.Module):
     file of the same timm model, which takes precedence and needs no network. backbone_kwargs go
     to timm.create_model, e.g. {bn_eps: 1e-3, bn_momentum: 0.01, drop_path_rate: 0.2} (the
     official EfficientNet-B4: TF batch-norm constants, stochastic depth scaled by block index).
+    pixel_offset: output cell u sees image pixel 8u + pixel_offset, the centre of its receptive
+    field (measured per encoder by tests/test_paper_fidelity.py; rays go through that pixel).
     """
 
     stride = 8
@@ -119,8 +142,14 @@ class ImageEncoder(nn.Module):
         checkpoint: str | None = None,
         out_channels: int = 128,
         backbone_kwargs: dict | None = None,
+        pixel_offset: float = 0.0,
+        stride16_resize: str = "centres",
     ):
         super().__init__()
+        if stride16_resize not in STRIDE16_RESIZES:
+            raise ValueError(f"encoder.stride16_resize={stride16_resize!r} is unknown; choose one of {list(STRIDE16_RESIZES)}")
+        self.stride16_resize = stride16_resize
+        self.pixel_offset = float(pixel_offset)
         use_hub = bool(pretrained) and not checkpoint
         if use_hub:
             _require_hub(name)
@@ -139,5 +168,4 @@ class ImageEncoder(nn.Module):
         if images.ndim != 4 or images.shape[1] != 3:
             raise ValueError(f"image encoder expects images [N, 3, H, W], got {list(images.shape)}")
         x8, x16 = self.backbone.forward_intermediates(images, indices=self.indices, intermediates_only=True)
-        x16 = F.interpolate(x16, size=x8.shape[-2:], mode="bilinear", align_corners=True)
-        return self.fuse(torch.cat([x8, x16], dim=1))
+        return self.fuse(torch.cat([x8, upsample_stride16(x16, x8.shape[-2:], self.stride16_resize)], dim=1))

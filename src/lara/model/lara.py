@@ -181,14 +181,14 @@ class LaRa(nn.Module):
         feats = self.encoder(images.flatten(0, 1).contiguous(memory_format=torch.channels_last))  # [B*C, c, h, w]
         h, w = feats.shape[-2:]
         feats = feats.view(b, c, -1, h, w).permute(0, 1, 3, 4, 2).reshape(b, c * h * w, -1)  # [B, C*h*w, c]
-        stride = self.encoder.stride
-        raw = self.input_embedding(intrinsics, cam_to_ego, feat_hw=(h, w), stride=stride)  # [B, C, h, w, r]
+        stride, offset = self.encoder.stride, self.encoder.pixel_offset  # cell u sees pixel stride * u + offset
+        raw = self.input_embedding(intrinsics, cam_to_ego, feat_hw=(h, w), stride=stride, offset=offset)  # [B, C, h, w, r]
         rays = self.mlp_ray(raw).reshape(b, c * h * w, -1)  # [B, C*h*w, d]
         tokens = torch.cat([feats, rays], dim=-1)  # [B, C*h*w, c + d]
 
         input_bias = None
         if self.azimuth_bias_on:
-            dirs = ray_directions(intrinsics, cam_to_ego, h, w, stride).reshape(b, c * h * w, 3)
+            dirs = ray_directions(intrinsics, cam_to_ego, h, w, stride, offset).reshape(b, c * h * w, 3)
             input_bias = self._azimuth_bias(horizontal_unit(dirs))  # [B, N, C*h*w]
             input_bias = None if input_bias is None else input_bias.unsqueeze(1)  # heads axis
 
