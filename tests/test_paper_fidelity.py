@@ -168,13 +168,6 @@ def test_a_cache_of_the_other_box_rule_is_refused_naming_both(tmp_path):
     assert a != b and a.name.endswith("-lss")
 
 
-def test_simscenes_cache_key_records_the_box_rule():
-    from lara.data.simscenes.dataset import SimScenes
-
-    keys = {r: SimScenes(num_samples=0, box_raster=r).cache_key() for r in ("centre", "lss")}
-    assert keys["centre"] != keys["lss"]
-
-
 # ----------------------------------------------------------------------------- encoder and embeddings
 
 

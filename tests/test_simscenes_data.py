@@ -40,7 +40,8 @@ def test_cache_holds_exactly_the_on_the_fly_samples_and_is_reused(tmp_path):
 
 @pytest.mark.parametrize("change", [dict(seed=1), dict(min_visibility=2), dict(image_size=(48, 120)),
                                     dict(num_samples=4), dict(rig="raised"), dict(calibration_jitter=False),
-                                    dict(scene={"vehicles": (1, 2)}), dict(tasks=("vehicle",)), dict(split="test")])
+                                    dict(scene={"vehicles": (1, 2)}), dict(tasks=("vehicle",)), dict(split="test"),
+                                    dict(box_raster="lss")])
 def test_any_setting_that_changes_the_output_changes_the_cache_key(tmp_path, change):
     assert cached(tmp_path, **change).cache_path() != cached(tmp_path).cache_path()
 
