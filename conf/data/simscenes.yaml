@@ -12,6 +12,8 @@ num_val: 200               # divisible by 2 x batch_size (the DDP tests use 2 pr
 num_test: 200
 seed: 0                    # with (split, index) it fixes every sample; splits are disjoint
 min_visibility: 1          # 1 = every vehicle in the target; 2 = drop token-1 vehicles (vis > 40 %)
+box_raster: centre         # centre (cells whose centre is inside; the measured CPU tables) | lss (the official
+                           # nuScenes labels: half a cell shifted, fatter; docs/paper_fidelity.md)
 calibration_jitter: true   # per-sample calibration noise, as real cars differ
 jitter_rotation_deg: 0.5   # std of yaw, pitch and roll noise (degrees)
 jitter_translation_cm: 2.0 # std of the translation noise (cm)
@@ -21,7 +23,8 @@ scene: null                # null = defaults of lara.data.simscenes.layout.Scene
 # settings is never reused); null = render on the fly in the DataLoader workers.
 cache_dir: ${oc.env:LARA_CACHE,${hydra:runtime.cwd}/.cache}/simscenes
 render_processes: null     # processes rendering the cache (null = all cores)
-batch_size: 4
+batch_size: 4              # per device
+total_batch: null          # samples per optimizer step (null: not enforced); reached by gradient accumulation
 val_batch_size: null       # null = batch_size
 num_workers: 0             # samples come from memory: workers only add start-up time on a laptop
 pin_memory: false

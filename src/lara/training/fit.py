@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
@@ -16,6 +17,9 @@ from lara.training.callbacks import logging_callbacks
 from lara.training.checkpoints import checkpoint_callbacks
 from lara.training.module import BevSegmentationModule
 from lara.training.record import RunRecord, clean_metrics
+from lara.training.total_batch import log_total_batch
+
+log = logging.getLogger(__name__)
 
 
 def build(cfg: DictConfig, choices: dict) -> tuple[BevDataModule, BevSegmentationModule]:
@@ -45,6 +49,7 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm:
     if cfg.max_minutes:
         kwargs["max_time"] = {"minutes": float(cfg.max_minutes)}
     trainer = L.Trainer(**kwargs, logger=logger, callbacks=callbacks, default_root_dir=str(output_dir))
+    record.total_batch = log_total_batch(trainer, dm.batch_size, log)
 
     fit_start = time.time()
     trainer.fit(module, datamodule=dm, ckpt_path=str(ckpt_path) if ckpt_path else None, weights_only=True)
@@ -60,7 +65,7 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm:
 
     record.global_step = int(trainer.global_step)
     record.epochs = int(trainer.current_epoch)
-    record.train_samples_per_s = trainer.global_step * dm.batch_size * trainer.world_size / max(fit_time, 1e-9)
+    record.train_samples_per_s = trainer.global_step * record.total_batch / max(fit_time, 1e-9)
     record.fit_time_s = fit_time
     record.final = clean_metrics(module.history[-1]) if module.history else None
     record.best = clean_metrics(module.best_val())

@@ -126,6 +126,8 @@ class RunRecord:
     final: dict | None = None  # validation metrics of the end state
     test: dict | None = None  # test metrics of the best checkpoint
     num_params: int | None = None
+    total_batch: int | None = None  # per device x devices x nodes x accumulation, set when the Trainer exists
+    recipe_differences: dict | None = None  # experiment=paper_*: keys the user changed from its recipe (None otherwise)
     train_samples_per_s: float | None = None
     wall_time_s: float | None = None
     global_step: int | None = 0

@@ -22,6 +22,7 @@ from lara.training import resume
 from lara.training.checkpoints import check_checkpoint
 from lara.training.context import hydra_context
 from lara.training.fit import build, finish_wandb, fit
+from lara.training.recipe import recipe_differences
 from lara.training.record import CHOICE_GROUPS, HPARAM_KEYS, RunRecord, result_config
 from lara.training.summary import print_summary
 
@@ -63,6 +64,7 @@ def train(cfg: DictConfig) -> RunRecord:
         choices={k: choices.get(k) for k in CHOICE_GROUPS},
         hparams={k: OmegaConf.select(cfg, k, default=None) for k in HPARAM_KEYS},
         config=config,
+        recipe_differences=recipe_differences(cfg, choices.get("experiment")),  # None: not a paper experiment
         output_dir=str(output_dir.resolve()),
     )
     start = time.time()

@@ -32,9 +32,11 @@ class SimScenesDataModule(BevDataModule):
         val_batch_size: int | None = None,
         num_workers: int = 0,
         pin_memory: bool = False,
+        total_batch: int | None = None,
         cache_dir=None,
         render_processes: int | None = None,
         min_visibility: int = 1,
+        box_raster: str = "centre",
         calibration_jitter: bool = True,
         jitter_rotation_deg: float = 0.5,
         jitter_translation_cm: float = 2.0,
@@ -42,11 +44,12 @@ class SimScenesDataModule(BevDataModule):
     ):
         names = tuple(s.name for s in rig_specs(rig, None if cameras is None else list(cameras)))
         super().__init__(grid=grid, tasks=tasks, image_size=image_size, cameras=names, batch_size=batch_size,
-                         val_batch_size=val_batch_size, num_workers=num_workers, pin_memory=pin_memory)
+                         val_batch_size=val_batch_size, num_workers=num_workers, pin_memory=pin_memory,
+                         total_batch=total_batch)
         self.sizes = {"train": num_train, "val": num_val, "test": num_test}
         self.options = dict(
             seed=seed, image_size=self.image_size, grid=self.grid, tasks=self.tasks, rig=rig, cameras=names,
-            min_visibility=min_visibility, calibration_jitter=calibration_jitter,
+            min_visibility=min_visibility, box_raster=box_raster, calibration_jitter=calibration_jitter,
             jitter_rotation_deg=jitter_rotation_deg, jitter_translation_cm=jitter_translation_cm,
             scene=None if scene is None else dict(scene), cache_dir=cache_dir, render_processes=render_processes,
         )
