@@ -100,10 +100,11 @@ def test_the_decoder_cross_attention_is_not_residual():
     assert not torch.allclose(residual(queries, latents), residual(5.0 * queries, latents), atol=1e-3)
 
 
-def test_a_head_count_that_does_not_divide_the_width_names_the_key():
-    with pytest.raises(ValueError, match="latents.cross_heads=32 does not divide latent_dim=100"):
+def test_a_head_count_that_does_not_divide_the_width_names_the_argument():
+    # The model names its own arguments; build_model names the config keys (tests/test_hydra_model.py).
+    with pytest.raises(ValueError, match="^cross_heads=32 does not divide latent_dim=100"):
         tiny_lara(latent_dim=100, cross_heads=32)
-    with pytest.raises(ValueError, match="latents.decoder_heads=3 does not divide query_dim=16"):
+    with pytest.raises(ValueError, match="^decoder_heads=3 does not divide query_dim=16"):
         tiny_lara(decoder_heads=3)
 
 
@@ -224,7 +225,7 @@ def test_azimuth_bias_prefers_the_latents_home_direction_and_fades_out():
     n = model.latents.shape[0]
     # Logit bias of latent j towards direction a is kappa cos(a - 2 pi j / N).
     angles = torch.tensor([0.0, torch.pi / 2, torch.pi])
-    bias = model._azimuth_bias(torch.stack([angles.cos(), angles.sin()], dim=-1))  # [N, 3]
+    bias = model.azimuth_prior.bias(torch.stack([angles.cos(), angles.sin()], dim=-1))  # [N, 3]
     assert bias.shape == (n, 3)
     home = 2 * torch.pi * torch.arange(n) / n
     torch.testing.assert_close(bias, 4.0 * torch.cos(angles[None] - home[:, None]), atol=1e-5, rtol=0)
@@ -233,10 +234,10 @@ def test_azimuth_bias_prefers_the_latents_home_direction_and_fades_out():
     images, intrinsics, cam_to_ego = batch()
     with torch.no_grad():
         biased = model(images, intrinsics, cam_to_ego)
-        model.set_azimuth_bias_scale(0.0)
+        model.azimuth_prior.set_scale(0.0)
         faded = model(images, intrinsics, cam_to_ego)
-        model.azimuth_kappa.fill_(0.0)
-        model.set_azimuth_bias_scale(1.0)
+        model.azimuth_prior.kappa.fill_(0.0)
+        model.azimuth_prior.set_scale(1.0)
         off = model(images, intrinsics, cam_to_ego)
     torch.testing.assert_close(faded, off)
     assert (biased - off).abs().max() > 1e-4
@@ -244,29 +245,29 @@ def test_azimuth_bias_prefers_the_latents_home_direction_and_fades_out():
 
 def test_a_faded_azimuth_bias_stays_faded_in_a_saved_model():
     model = tiny_lara(azimuth_bias_kappa=4.0)
-    model.set_azimuth_bias_scale(0.0)
+    model.azimuth_prior.set_scale(0.0)
     state = model.state_dict()
     restored = tiny_lara(azimuth_bias_kappa=4.0)
     restored.load_state_dict(state)
-    assert restored.azimuth_bias_scale.item() == 0.0  # evaluating the checkpoint keeps the bias off
+    assert restored.azimuth_prior.scale.item() == 0.0  # evaluating the checkpoint keeps the bias off
     # a checkpoint from before the scale was saved loads with the unfaded bias it was trained with
-    old = {k: v for k, v in state.items() if k != "azimuth_bias_scale"}
+    old = {k: v for k, v in state.items() if k != "azimuth_prior.scale"}
     restored.load_state_dict(old)
-    assert restored.azimuth_bias_scale.item() == 1.0
+    assert restored.azimuth_prior.scale.item() == 1.0
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
-        model.set_azimuth_bias_scale(1.5)
+        model.azimuth_prior.set_scale(1.5)
 
 
 def test_learned_azimuth_kappa_gets_a_gradient():
     model = tiny_lara(azimuth_bias_kappa=1.0, azimuth_bias_learned=True)
-    assert isinstance(model.azimuth_kappa, torch.nn.Parameter)
+    assert isinstance(model.azimuth_prior.kappa, torch.nn.Parameter)
     model(*batch()).mean().backward()
-    assert model.azimuth_kappa.grad is not None and model.azimuth_kappa.grad.abs() > 0
+    assert model.azimuth_prior.kappa.grad is not None and model.azimuth_prior.kappa.grad.abs() > 0
 
 
 def test_paper_options_are_off_by_default():
     model = tiny_lara()
-    assert not model.azimuth_bias_on and not model.decoder_block.residual and model.encoder_block.residual
+    assert model.azimuth_prior is None and not model.decoder_block.residual and model.encoder_block.residual
     assert model.latents.std().item() == pytest.approx(0.02, rel=0.3)
 
 

@@ -10,32 +10,28 @@
     -> [B, p, Xq, Yq] -> (bilinear to X x Y) -> BEV CNN -> logits [B, T, X, Y]
 
 Trainability options (all off in the paper configs): latent_init_std, residual_decoder, and the
-azimuth attention bias: latent j gets a home azimuth 2 pi j / N and kappa * cos(azimuth - home)
-is added to the logits of both cross-attentions (azimuth of the token's ray, of the BEV cell).
-It breaks the symmetry of near-identical latents from the first step.
+azimuth prior (lara.model.azimuth_prior), an attention bias held as `azimuth_prior` when
+azimuth_bias_kappa != 0 or azimuth_bias_learned, else None.
+
+Argument errors name the argument (e.g. `decoder_heads=3 does not divide query_dim=16`);
+lara.training.build translates them to the config keys the arguments come from.
 """
 
 from __future__ import annotations
-
-import math
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from lara.geometry import BevGrid, ray_directions
+from lara.geometry import BevGrid
 from lara.model.attention import CrossAttentionBlock, SelfAttentionBlock, check_heads
+from lara.model.azimuth_prior import AzimuthPrior, load_old_prior_keys
 from lara.model.bev_cnn import BevDecoderCNN
 
 
 def two_layer_mlp(in_dim: int, out_dim: int) -> nn.Sequential:
     """MLP_ray / MLP_bev: Linear -> GELU -> Linear."""
     return nn.Sequential(nn.Linear(in_dim, out_dim), nn.GELU(), nn.Linear(out_dim, out_dim))
-
-
-def horizontal_unit(xy: torch.Tensor) -> torch.Tensor:
-    """(cos a, sin a) of the azimuth a = atan2(y, x) of vectors [..., >=2]."""
-    return F.normalize(xy[..., :2], dim=-1, eps=1e-6)
 
 
 class LaRa(nn.Module):
@@ -67,9 +63,9 @@ class LaRa(nn.Module):
     ):
         super().__init__()
         grid = BevGrid.from_config(grid)
-        check_heads(cross_heads, latent_dim, "latents.cross_heads", "latent_dim")
-        check_heads(self_heads, latent_dim, "latents.self_heads", "latent_dim")
-        check_heads(decoder_heads, query_dim, "latents.decoder_heads", "query_dim")
+        check_heads(cross_heads, latent_dim, "cross_heads", "latent_dim")
+        check_heads(self_heads, latent_dim, "self_heads", "latent_dim")
+        check_heads(decoder_heads, query_dim, "decoder_heads", "query_dim")
         if num_outputs < 1:
             raise ValueError(f"num_outputs (one per task) must be >= 1, got {num_outputs}")
         x, y = grid.shape
@@ -113,21 +109,13 @@ class LaRa(nn.Module):
         )
         self.bev_cnn = BevDecoderCNN(in_channels=query_dim, num_outputs=num_outputs, width=bev_cnn_width)
 
-        # Azimuth prior: home directions of the latents and of the query cells.
-        self.azimuth_bias_on = azimuth_bias_learned or azimuth_bias_kappa != 0.0
-        kappa = torch.tensor(float(azimuth_bias_kappa))
-        if azimuth_bias_learned:
-            self.azimuth_kappa = nn.Parameter(kappa)
-        else:
-            self.register_buffer("azimuth_kappa", kappa)
-        # A buffer, so it is saved with the weights: a bias faded out during training
-        # (azimuth_bias.fade_steps) stays off when the checkpoint is evaluated.
-        self.register_buffer("azimuth_bias_scale", torch.ones(()))
-        home = 2.0 * math.pi * torch.arange(num_latents) / num_latents
-        self.register_buffer("latent_home", torch.stack([home.cos(), home.sin()], dim=-1), persistent=False)
-        query_grid = BevGrid(grid.x_min, grid.x_max, grid.y_min, grid.y_max, grid.resolution * query_downsample)
-        cells = torch.as_tensor(query_grid.cell_centres(), dtype=torch.float32).reshape(-1, 2)
-        self.register_buffer("query_home", horizontal_unit(cells), persistent=False)  # [Xq*Yq, 2]
+        self.azimuth_prior = None
+        if azimuth_bias_learned or azimuth_bias_kappa != 0.0:
+            query_grid = BevGrid(grid.x_min, grid.x_max, grid.y_min, grid.y_max, grid.resolution * query_downsample)
+            self.azimuth_prior = AzimuthPrior(
+                num_latents=num_latents, query_grid=query_grid, kappa=azimuth_bias_kappa, learned=azimuth_bias_learned
+            )
+        self.register_load_state_dict_pre_hook(load_old_prior_keys)  # checkpoints with the prior's old keys
 
         # Both CNNs run channels-last (NHWC): measured on the 2-core CPU with the demo sizes, the
         # BEV CNN's forward + backward takes 0.087 s instead of 0.145 s and the image encoder's
@@ -137,26 +125,8 @@ class LaRa(nn.Module):
 
     # ------------------------------------------------------------------ options
 
-    def set_azimuth_bias_scale(self, s: float) -> None:
-        """Multiply the azimuth bias by s (a callback fades it from 1 to 0)."""
-        if not 0.0 <= s <= 1.0:
-            raise ValueError(f"azimuth bias scale must be in [0, 1], got {s}")
-        self.azimuth_bias_scale.fill_(float(s))
-
-    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        # Checkpoints written before the scale was saved had an unfaded bias: scale 1.
-        state_dict.setdefault(prefix + "azimuth_bias_scale", torch.ones(()))
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
-
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters() if p.requires_grad)
-
-    def _azimuth_bias(self, directions: torch.Tensor) -> torch.Tensor | None:
-        """kappa * s * cos(azimuth(direction) - home_j): directions [..., L, 2] -> [..., N, L]."""
-        if not self.azimuth_bias_on:
-            return None
-        # Once faded to 0 the bias is all zeros: the same attention as without it.
-        return (self.azimuth_kappa * self.azimuth_bias_scale) * (self.latent_home @ directions.transpose(-1, -2))
 
     # ------------------------------------------------------------------ forward
 
@@ -186,11 +156,8 @@ class LaRa(nn.Module):
         rays = self.mlp_ray(raw).reshape(b, c * h * w, -1)  # [B, C*h*w, d]
         tokens = torch.cat([feats, rays], dim=-1)  # [B, C*h*w, c + d]
 
-        input_bias = None
-        if self.azimuth_bias_on:
-            dirs = ray_directions(intrinsics, cam_to_ego, h, w, stride).reshape(b, c * h * w, 3)
-            input_bias = self._azimuth_bias(horizontal_unit(dirs))  # [B, N, C*h*w]
-            input_bias = None if input_bias is None else input_bias.unsqueeze(1)  # heads axis
+        prior = self.azimuth_prior
+        input_bias = None if prior is None else prior.input_bias(intrinsics, cam_to_ego, (h, w), stride)  # [B, 1, N, C*h*w]
 
         latents = self.latents.unsqueeze(0).expand(b, -1, -1)  # [B, N, M]
         out = self.encoder_block(latents, tokens, input_bias, return_attention)
@@ -203,8 +170,7 @@ class LaRa(nn.Module):
         if queries.shape[0] != xq * yq:
             raise ValueError(f"query embedding gives {queries.shape[0]} queries, the grid needs {xq} x {yq}")
         queries = queries.unsqueeze(0).expand(b, -1, -1)  # [B, Xq*Yq, p]
-        decoder_bias = self._azimuth_bias(self.query_home)  # [N, Xq*Yq] or None
-        decoder_bias = None if decoder_bias is None else decoder_bias.transpose(0, 1)  # [Xq*Yq, N]
+        decoder_bias = None if prior is None else prior.decoder_bias()  # [Xq*Yq, N]
         out = self.decoder_block(queries, latents, decoder_bias, return_attention)
         bev, decoder_attention = out if return_attention else (out, None)
 

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import copy
 import logging
+import re
 from pathlib import Path
 
-import lightning as L
 import torch
-from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from hydra.utils import get_class, instantiate
+from lightning.pytorch.loggers import WandbLogger
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from lara.data.datamodule import BevDataModule
 from lara.geometry import BevGrid
@@ -16,6 +18,10 @@ from lara.model.lara import LaRa
 from lara.training.module import BevSegmentationModule
 
 log = logging.getLogger(__name__)
+
+# conf/model/lara.yaml: the model node of configs saved before the config had one (they hold the
+# keys it interpolates).
+MODEL_CONF = Path(__file__).resolve().parents[3] / "conf" / "model" / "lara.yaml"
 
 
 def build_datamodule(cfg: DictConfig) -> BevDataModule:
@@ -26,39 +32,62 @@ def build_datamodule(cfg: DictConfig) -> BevDataModule:
 
 
 def build_model(cfg: DictConfig, *, num_cameras: int, grid: BevGrid, num_outputs: int, image_size) -> LaRa:
-    """The LaRa nn.Module of a config, for a rig of `num_cameras` and a BEV `grid`."""
-    q = int(cfg.decoder.query_downsample)
-    nx, ny = grid.shape
-    if q < 1 or nx % q or ny % q:
-        raise ValueError(f"decoder.query_downsample={q} must divide the grid shape {grid.shape}")
-    encoder = instantiate(cfg.encoder)
-    input_embedding = instantiate(cfg.input_emb, num_cameras=num_cameras)
-    query_embedding = instantiate(cfg.query, grid_shape=(nx // q, ny // q))
-    lat, dec, az = cfg.latents, cfg.decoder, cfg.azimuth_bias
-    return LaRa(
-        encoder=encoder,
-        input_embedding=input_embedding,
-        query_embedding=query_embedding,
-        grid=grid,
-        num_outputs=num_outputs,
-        embed_dim=int(cfg.embed_dim),
-        num_latents=int(lat.N),
-        latent_dim=int(lat.M),
-        num_layers=int(lat.L),
-        cross_heads=int(lat.cross_heads),
-        self_heads=int(lat.self_heads),
-        decoder_heads=int(dec.heads),
-        mlp_ratio=float(lat.mlp_ratio),
-        latent_init_std=float(lat.init_std),
-        residual_decoder=bool(dec.residual),
-        query_dim=int(dec.query_dim),
-        query_downsample=q,
-        bev_cnn_width=int(dec.bev_cnn_width),
-        azimuth_bias_kappa=float(az.kappa),
-        azimuth_bias_learned=bool(az.learned),
-        num_cameras=num_cameras,
-        image_size=tuple(image_size),
-    )
+    """The model of `cfg.model` (conf/model/lara.yaml), for a rig of `num_cameras` and a BEV `grid`.
+
+    The encoder and the embeddings come from their own groups; the arguments that depend on the
+    data (grid, num_outputs, num_cameras, image_size) are passed in. A ValueError of the model
+    names its argument; it is raised again naming the config key that argument comes from.
+    """
+    cfg = with_model_node(cfg)
+    try:
+        q = int(cfg.model.query_downsample)
+        nx, ny = grid.shape
+        if q < 1 or nx % q or ny % q:
+            raise ValueError(f"query_downsample={q} must divide the grid shape {grid.shape}")
+        encoder = instantiate(cfg.encoder)
+        input_embedding = instantiate(cfg.input_emb, num_cameras=num_cameras)
+        query_embedding = instantiate(cfg.query, grid_shape=(nx // q, ny // q))
+        model = instantiate(cfg.model, _partial_=True)
+        return model(
+            encoder=encoder,
+            input_embedding=input_embedding,
+            query_embedding=query_embedding,
+            grid=grid,
+            num_outputs=num_outputs,
+            num_cameras=num_cameras,
+            image_size=tuple(image_size),
+        )
+    except ValueError as e:
+        message = with_config_keys(str(e), cfg.model)
+        if message == str(e):
+            raise
+        raise ValueError(message) from e
+
+
+def with_model_node(cfg: DictConfig) -> DictConfig:
+    """cfg, given conf/model/lara.yaml as its `model` when it has none (a config saved without one)."""
+    if "model" in cfg:
+        return cfg
+    cfg = copy.deepcopy(cfg)
+    with open_dict(cfg):
+        cfg.model = OmegaConf.load(MODEL_CONF)  # its ${latents.N}, ... resolve against cfg
+    return cfg
+
+
+def with_config_keys(message: str, model_cfg: DictConfig) -> str:
+    """A model error with each `argument=` replaced by the config key that sets it.
+
+    `decoder_heads=3 does not divide query_dim=64` -> `decoder.heads=3 does not divide
+    decoder.query_dim=64`: an argument set by an interpolation `${key}` is named by that key,
+    any other by `model.<argument>`.
+    """
+    keys = {}
+    for arg, value in OmegaConf.to_container(model_cfg, resolve=False).items():
+        if arg == "_target_":
+            continue
+        match = re.fullmatch(r"\$\{([\w.]+)\}", str(value))
+        keys[arg] = match.group(1) if match else f"model.{arg}"
+    return re.sub(r"\b(\w+)=", lambda m: f"{keys.get(m.group(1), m.group(1))}=", message)
 
 
 def build_module(cfg: DictConfig, dm: BevDataModule) -> BevSegmentationModule:
@@ -77,7 +106,6 @@ def build_module(cfg: DictConfig, dm: BevDataModule) -> BevSegmentationModule:
         step_size_epochs=cfg.scheduler.step_size_epochs,
         gamma=cfg.scheduler.gamma,
         distance_bands=[tuple(b) for b in cfg.metrics.distance_bands],
-        azimuth_fade_steps=cfg.azimuth_bias.fade_steps,
     )
 
 
@@ -119,27 +147,23 @@ LOGGED_PREFIXES = ("train/", "val/", "test/", "lr-")
 
 
 def build_logger(cfg: DictConfig, output_dir: Path, choices: dict):
-    kind = cfg.logger.kind
-    if kind == "none":
-        return False
-    if kind == "csv":
-        return L.pytorch.loggers.CSVLogger(save_dir=str(output_dir), name="", version="")
-    if kind == "wandb":
-        from lightning.pytorch.loggers import WandbLogger
+    """The Lightning logger of `cfg.logger` (conf/logger/), writing under the run's output_dir.
 
+    `_target_: null` (logger=none) is no logger. A W&B logger also gets the run's name, group and
+    tags, the resolved config, and Lightning's step as the x axis of every logged key.
+    """
+    target = cfg.logger.get("_target_")
+    if target is None:
+        return False
+    kwargs = {} if cfg.logger.get("save_dir") else {"save_dir": str(output_dir)}
+    wandb = issubclass(get_class(target), WandbLogger)
+    if wandb:
         mode = cfg.logger.mode
         if mode not in ("offline", "online", "disabled"):
             raise ValueError(f"logger.mode must be offline, online or disabled, got {mode!r}")
-        logger = WandbLogger(
-            project=cfg.logger.project,
-            entity=cfg.logger.entity,
-            name=run_name(cfg, choices),
-            group=cfg.sweep_name or None,
-            tags=run_tags(cfg, choices),
-            save_dir=str(output_dir),
-            mode=mode,
-            log_model=cfg.logger.log_model,
-        )
+        kwargs.update(name=run_name(cfg, choices), group=cfg.sweep_name or None, tags=run_tags(cfg, choices))
+    logger = instantiate(cfg.logger, **kwargs)
+    if wandb:
         logger.experiment.config.update(
             {"config": OmegaConf.to_container(cfg, resolve=True), "choices": choices}, allow_val_change=True
         )
@@ -148,8 +172,7 @@ def build_logger(cfg: DictConfig, output_dir: Path, choices: dict):
         # validation goes to plain `best/...` summary keys (lara.training.callbacks.BestValSummary).
         for prefix in LOGGED_PREFIXES:
             logger.experiment.define_metric(f"{prefix}*", step_metric="trainer/global_step")
-        return logger
-    raise ValueError(f"logger.kind must be wandb, csv or none, got {kind!r}")
+    return logger
 
 
 def trainer_kwargs(cfg: DictConfig) -> dict:

@@ -1,4 +1,5 @@
-"""Callbacks: prediction pictures (W&B or PNG), the best validation in the W&B summary, the LR.
+"""Callbacks: prediction pictures (W&B or PNG), the best validation in the W&B summary, the LR,
+the fade of the azimuth prior, and any `_target_` callbacks of `callbacks.extra`.
 
 What a W&B run holds (the dashboard, lara.analysis.dashboard, reads these keys):
 - history, against `trainer/global_step`: train/loss, val/loss, val/iou..., lr-AdamW,
@@ -19,6 +20,7 @@ import cv2
 import lightning as L
 import numpy as np
 import torch
+from hydra.utils import instantiate
 from lightning.pytorch.callbacks import LearningRateMonitor
 from lightning.pytorch.loggers import WandbLogger
 
@@ -32,11 +34,45 @@ PNG_DIR = "bev_examples"
 
 
 def logging_callbacks(cfg) -> list[L.Callback]:
-    """The callbacks of a training run besides its checkpoints (run.py `_fit`)."""
+    """The callbacks of a training run besides its checkpoints (run.py `_fit`).
+
+    Pictures, the best validation in the W&B summary, the LR (with a logger), the azimuth prior's
+    fade (azimuth_bias.fade_steps > 0) and every `callbacks.extra.<name>` with a `_target_`, e.g.
+    `+callbacks.extra.early_stop._target_=lightning.pytorch.callbacks.EarlyStopping
+    +callbacks.extra.early_stop.monitor=val/iou +callbacks.extra.early_stop.mode=max`.
+    """
     callbacks = [BevExampleImages(cfg.callbacks.image_every_n_val), BestValSummary()]
-    if cfg.logger.kind != "none":  # LearningRateMonitor refuses a Trainer without a logger
+    if cfg.logger.get("_target_") is not None:  # LearningRateMonitor refuses a Trainer without a logger
         callbacks.append(LearningRateMonitor(logging_interval="step"))
+    if cfg.azimuth_bias.fade_steps > 0:
+        callbacks.append(AzimuthPriorFade(cfg.azimuth_bias.fade_steps))
+    for name, node in (cfg.callbacks.get("extra") or {}).items():
+        callback = instantiate(node)
+        if not isinstance(callback, L.Callback):
+            raise TypeError(f"callbacks.extra.{name}._target_={node.get('_target_')!r} must build a Lightning "
+                            f"Callback, got {type(callback).__name__}")
+        callbacks.append(callback)
     return callbacks
+
+
+class AzimuthPriorFade(L.Callback):
+    """Scales the model's azimuth prior from 1 at step 0 linearly to 0 at step `steps`, and
+    keeps it at 0 after (azimuth_bias.fade_steps). The scale is saved with the weights, so the
+    checkpoint of a faded run is evaluated without the prior."""
+
+    def __init__(self, steps: int):
+        if int(steps) < 1:
+            raise ValueError(f"azimuth_bias.fade_steps must be >= 1 to fade, got {steps}")
+        self.steps = int(steps)
+
+    def setup(self, trainer, pl_module, stage: str) -> None:
+        if getattr(pl_module.model, "azimuth_prior", None) is None:
+            raise ValueError(f"azimuth_bias.fade_steps={self.steps} fades the azimuth prior, but the model has "
+                             "none (azimuth_bias.kappa=0 and azimuth_bias.learned=false)")
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
+        # Before the step's forward: step t trains with scale 1 - t / steps.
+        pl_module.model.azimuth_prior.set_scale(max(0.0, 1.0 - trainer.global_step / self.steps))
 
 
 def wandb_loggers(trainer) -> list[WandbLogger]:
@@ -178,5 +214,5 @@ class BevExampleImages(L.Callback):
             logger.log_metrics(images, step=step)
 
 
-__all__ = ["BevExampleImages", "BestValSummary", "MASKS_KEY", "best_summary", "logging_callbacks",
+__all__ = ["AzimuthPriorFade", "BevExampleImages", "BestValSummary", "MASKS_KEY", "best_summary", "logging_callbacks",
            "write_prediction_pngs"]

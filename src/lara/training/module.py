@@ -48,7 +48,6 @@ class BevSegmentationModule(L.LightningModule):
         step_size_epochs: int = 20,
         gamma: float = 0.1,
         distance_bands=(),
-        azimuth_fade_steps: int = 0,
     ):
         super().__init__()
         if scheduler not in ("constant", "step", "cosine"):
@@ -58,7 +57,6 @@ class BevSegmentationModule(L.LightningModule):
         self.lr, self.weight_decay = float(lr), float(weight_decay)
         self.scheduler_name, self.warmup_steps = scheduler, int(warmup_steps)
         self.step_size_epochs, self.gamma = int(step_size_epochs), float(gamma)
-        self.azimuth_fade_steps = int(azimuth_fade_steps)
         self.register_buffer("pos_weight", torch.tensor([float(pos_weight)]), persistent=False)
         distances = torch.from_numpy(grid.distances())
         self.metrics = nn.ModuleDict(
@@ -76,8 +74,6 @@ class BevSegmentationModule(L.LightningModule):
     # ------------------------------------------------------------------ steps
 
     def training_step(self, batch, batch_idx):
-        if self.azimuth_fade_steps > 0 and hasattr(self.model, "set_azimuth_bias_scale"):
-            self.model.set_azimuth_bias_scale(max(0.0, 1.0 - self.global_step / self.azimuth_fade_steps))
         logits = self(batch)
         loss = self.loss(logits, batch["bev"])
         if not torch.isfinite(loss):
