@@ -6,6 +6,7 @@ defaults:
   - encoder: cpu
   - input_emb: rays
   - query: coords_radial
+  - model: lara            # conf/model/lara.yaml: LaRa's arguments, read from the keys below
   - trainer: default
   - logger: wandb
   - launcher: basic
@@ -13,6 +14,7 @@ defaults:
   - trainability: null     # paper | init_std | residual | azimuth | azimuth_std (= the default) | all (docs/trainability.md)
   - experiment: null
   - sweep: null
+  - debug: null            # fast_dev_run | overfit | limit | profiler (conf/debug/)
 
 name: lara                 # run name (W&B run name, summary table title)
 sweep_name: null           # set by sweep files: W&B group and multirun folder
@@ -59,6 +61,9 @@ metrics:
 
 callbacks:
   image_every_n_val: 2     # log a cameras + GT + prediction image every n validations (W&B)
+  extra: {}                # name: {_target_: ..., ...}: more Lightning callbacks, e.g.
+                           # +callbacks.extra.stop._target_=lightning.pytorch.callbacks.EarlyStopping
+                           # +callbacks.extra.stop.monitor=val/iou +callbacks.extra.stop.mode=max
 
 hydra:
   run:
