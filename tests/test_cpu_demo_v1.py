@@ -4,7 +4,9 @@ The literal below is the resolved config of the first point of `sweep=input_embe
 (input_emb=rays, seed=0), captured before these sweeps used the bundle, when they pinned
 `decoder.residual: true` line by line. The other two sweeps differ from it only in the keys
 listed. `max_minutes` (a safety cap, result-neutral) and `data.cache_dir` (needs Hydra's
-runtime) are left out.
+runtime) are left out. Two kinds of keys were added to the literal since: `model.*`
+(conf/model/lara.yaml, LaRa's arguments, interpolated from the measured keys above them) and
+`logger._target_` (which replaced `logger.kind: wandb`; loggers are result-neutral).
 """
 
 from __future__ import annotations
@@ -71,13 +73,29 @@ INPUT_EMBEDDINGS_CPU_FIRST_POINT = {
     'latents.mlp_ratio': 1.0,
     'latents.self_heads': 4,
     'logger.entity': None,
-    'logger.kind': 'wandb',
+    'logger._target_': 'lightning.pytorch.loggers.WandbLogger',
     'logger.log_model': False,
     'logger.mode': 'offline',
     'logger.project': 'lara-lab',
     'logger.tags': [],
     'matmul_precision': 'high',
     'metrics.distance_bands': [[0, 10], [10, 20], [20, 36]],
+    'model._target_': 'lara.model.lara.LaRa',
+    'model.azimuth_bias_kappa': 16.0,
+    'model.azimuth_bias_learned': False,
+    'model.bev_cnn_width': 16,
+    'model.cross_heads': 4,
+    'model.decoder_heads': 4,
+    'model.embed_dim': 128,
+    'model.latent_dim': 128,
+    'model.latent_init_std': 1.0,
+    'model.mlp_ratio': 1.0,
+    'model.num_latents': 128,
+    'model.num_layers': 2,
+    'model.query_dim': 64,
+    'model.query_downsample': 2,
+    'model.residual_decoder': True,
+    'model.self_heads': 4,
     'name': 'lara',
     'optim.lr': 0.002,
     'optim.pos_weight': 2.13,
@@ -115,7 +133,8 @@ FIRST_POINTS = {
     "input_embeddings_cpu": (["input_emb=rays", "seed=0"], {}),
     "query_embeddings_cpu": (["query=coords_radial", "seed=0"],
                              {"sweep_name": "query_embeddings_cpu", "trainer.max_steps": 3000}),
-    "sensitivity_N_cpu": (["latents.N=32", "seed=0"], {"sweep_name": "sensitivity_N_cpu", "latents.N": 32}),
+    "sensitivity_N_cpu": (["latents.N=32", "seed=0"], {"sweep_name": "sensitivity_N_cpu", "latents.N": 32,
+                                                        "model.num_latents": 32}),
 }
 
 
@@ -148,7 +167,7 @@ def test_measured_sweep_resolves_as_when_measured(sweep):
 
 def test_bundle_differs_from_the_default_by_the_residual_decoder():
     default, bundle = flat_config([]), flat_config(["experiment=cpu_demo_v1"])
-    assert {k for k in default if default[k] != bundle[k]} == {"decoder.residual"}
+    assert {k for k in default if default[k] != bundle[k]} == {"decoder.residual", "model.residual_decoder"}
     assert bundle["decoder.residual"] is True
 
 

@@ -210,7 +210,7 @@ def test_rerun_redoes_a_finished_point_whose_config_changed(tiny_sweep, tmp_path
     ok_path = sweep_dir / "experiment=tiny,fail_for_test=False" / "metrics.json"
     record = json.loads(ok_path.read_text())
     lr = record["config"]["optim.lr"]
-    assert record["config"]["seed"] == 0 and "logger.kind" not in record["config"]  # loggers do not count
+    assert record["config"]["seed"] == 0 and not [k for k in record["config"] if k.startswith("logger")]  # loggers do not count
     record["config"]["optim.lr"] = 123.0  # as if made when the default lr was 123
     ok_path.write_text(json.dumps(record))
     result = train("fail_for_test=false", f"hydra.sweep.dir={sweep_dir}")
