@@ -25,11 +25,11 @@ def test_record_round_trips_and_keeps_the_old_keys_in_order(tmp_path):
 
 def test_an_old_record_is_read_and_unknown_keys_survive(tmp_path):
     path = tmp_path / "metrics.json"
-    path.write_text(json.dumps({"status": "ok", "overrides": [], "best": {"val/iou": 0.1}, "total_batch": 8}))
+    path.write_text(json.dumps({"status": "ok", "overrides": [], "best": {"val/iou": 0.1}, "from_a_later_version": 8}))
     rec = RunRecord.read(path)
-    assert rec.config is None and rec.checkpoint_last is None and rec.extra == {"total_batch": 8}
+    assert rec.config is None and rec.checkpoint_last is None and rec.extra == {"from_a_later_version": 8}
     rec.write(path)
-    assert json.loads(path.read_text())["total_batch"] == 8
+    assert json.loads(path.read_text())["from_a_later_version"] == 8
 
 
 def test_a_file_that_is_not_a_record_is_named(tmp_path):

@@ -171,7 +171,7 @@ def test_train_in_process_takes_one_step_and_records_it(tmp_path):
     with hydra_job(["experiment=tiny", "trainer.fast_dev_run=true"], tmp_path / "run") as cfg:
         record = train(cfg)
     saved = json.loads((tmp_path / "run" / "metrics.json").read_text())
-    assert record["status"] == saved["status"] == "ok" and saved["global_step"] == 1
+    assert record.status == saved["status"] == "ok" and saved["global_step"] == 1
     assert saved["choices"]["experiment"] == "tiny" and saved["overrides"] == ["experiment=tiny", "trainer.fast_dev_run=true"]
 
 

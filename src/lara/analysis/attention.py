@@ -29,7 +29,7 @@ import torch
 
 from lara.data.batch import denormalise_image
 from lara.geometry import ray_directions
-from lara.model.lara import horizontal_unit
+from lara.model.azimuth_prior import horizontal_unit
 from lara.visualise import camera_mosaic
 
 # Camera colours of the paper's figures (supplementary, "attention consistency").
@@ -51,16 +51,17 @@ def wrap_angle(a):
 # ----------------------------------------------------------------------------- intensity
 
 
-def column_azimuths(intrinsics, cam_to_ego, feat_hw: tuple[int, int], stride: int) -> np.ndarray:
+def column_azimuths(intrinsics, cam_to_ego, feat_hw: tuple[int, int], stride: int, offset: float = 0.0) -> np.ndarray:
     """Azimuth (radians, ego frame) of each feature column's ray: [C, 3, 3], [C, 4, 4] -> [C, w].
 
+    Cell u sees pixel stride * u + offset (the encoder's pixel_offset), as in the model's rays.
     The rays of one column differ a little from row to row when a camera is pitched or rolled;
     the column's azimuth is that of their mean horizontal direction.
     """
     h, w = feat_hw
     k = torch.as_tensor(np.asarray(intrinsics), dtype=torch.float64)[None]
     e = torch.as_tensor(np.asarray(cam_to_ego), dtype=torch.float64)[None]
-    dirs = ray_directions(k, e, h, w, stride)[0]  # [C, h, w, 3]
+    dirs = ray_directions(k, e, h, w, stride, offset)[0]  # [C, h, w, 3]
     mean = horizontal_unit(dirs).mean(dim=1)  # [C, w, 2]
     return torch.atan2(mean[..., 1], mean[..., 0]).numpy()
 

@@ -195,7 +195,7 @@ def attention_study(
     loader = DataLoader(Subset(dataset, range(n)), batch_size=batch_size or dm.val_batch_size,
                         shuffle=False, num_workers=dm.num_workers)
     cameras = list(dm.cameras)
-    stride = model.encoder.stride
+    stride, offset = model.encoder.stride, model.encoder.pixel_offset
     pair_sums, pair_names, seen, plots = None, None, 0, []
     with torch.no_grad():
         for batch in tqdm(loader, desc=f"attention on {split}", disable=not progress):
@@ -205,7 +205,7 @@ def attention_study(
             att, feat_hw = attention["input"], attention["feat_hw"]  # [B, H, N, C*h*w]
             for i in range(att.shape[0]):
                 # Calibration differs per sample (jitter, other cars): its own azimuths and bins.
-                col_az = column_azimuths(batch["intrinsics"][i], batch["cam_to_ego"][i], feat_hw, stride)
+                col_az = column_azimuths(batch["intrinsics"][i], batch["cam_to_ego"][i], feat_hw, stride, offset)
                 bins = azimuth_bins(col_az, bin_deg)
                 pairs = neighbour_pairs(bins)
                 names = [f"{cameras[a]}|{cameras[b]}" for a, b in pairs]

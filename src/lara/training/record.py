@@ -34,7 +34,8 @@ FINISHED = ("ok", "capped")
 RESULT_NEUTRAL_KEYS = (
     "name", "sweep_name", "sweep", "launcher", "hydra", "logger", "trainer.enable_progress_bar",
     "data.cache_dir", "data.dataroot", "data.render_processes", "data.num_workers",
-    "resume_finished", "existing_run", "max_minutes", "callbacks",
+    "resume_finished", "existing_run", "max_minutes", "callbacks.image_every_n_val",
+    "model",  # conf/model/lara.yaml only interpolates keys that are compared themselves
 )
 HPARAM_KEYS = (
     "latents.N", "latents.M", "latents.L", "seed", "azimuth_bias.kappa", "latents.init_std",
@@ -126,8 +127,6 @@ class RunRecord:
     final: dict | None = None  # validation metrics of the end state
     test: dict | None = None  # test metrics of the best checkpoint
     num_params: int | None = None
-    total_batch: int | None = None  # per device x devices x nodes x accumulation, set when the Trainer exists
-    recipe_differences: dict | None = None  # experiment=paper_*: keys the user changed from its recipe (None otherwise)
     train_samples_per_s: float | None = None
     wall_time_s: float | None = None
     global_step: int | None = 0
@@ -138,6 +137,8 @@ class RunRecord:
     checkpoint_last: str | None = None
     stopped_by: str | None = None  # "max_minutes" when the wall-clock cap ended training (status capped)
     previous_run: str | None = None  # where this dir's previous run was set aside (existing_run=rerun)
+    total_batch: int | None = None  # per device x devices x nodes x accumulation, set when the Trainer exists
+    recipe_differences: dict | None = None  # experiment=paper_*: keys the user changed from its recipe (None otherwise)
     extra: dict = field(default_factory=dict)  # keys this version does not know, kept as read
 
     @property
