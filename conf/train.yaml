@@ -10,7 +10,7 @@ defaults:
   - logger: wandb
   - launcher: basic
   - _self_
-  - trainability: null     # paper | init_std | residual | azimuth | azimuth_std (= the default) | all (docs/trainability.md)
+  - trainability: null     # paper | init_std | residual | azimuth | azimuth_std (= the default) | all, and the geometry-free candidates (docs/trainability.md)
   - experiment: null
   - sweep: null
 
@@ -32,6 +32,9 @@ latents:
   cross_heads: 4           # input cross-attention heads (paper: 32)
   self_heads: 4            # self-attention heads (paper: 16)
   init_std: 1.0            # latent init N(0, std) clamped to [-2, 2] (paper: 0.02)
+  init: normal             # normal | orthogonal (orthogonal rows with the RMS of init_std); docs/trainability.md
+  compete: false           # latents compete for the tokens in the input cross-attention (slot attention)
+  temperature: false       # a learned temperature per latent in the input cross-attention
   mlp_ratio: 1.0           # MLP hidden width / d_model (official code: 1)
 decoder:
   heads: 4                 # decoder cross-attention heads (paper: 16)

@@ -2,7 +2,9 @@
 
 All attention goes through F.scaled_dot_product_attention. The attention weights are only
 materialised when a caller asks for them (return_attention=True, for analysis): the decoder
-of the paper config would otherwise hold 40,000 x 256 x 16 weights per sample.
+of the paper config would otherwise hold 40,000 x 256 x 16 weights per sample. The one
+exception is query competition (`compete=True`, slot-attention style), which SDPA cannot
+compute: it always materialises its [B, H, Lq, Lk] weights.
 
 Shapes: B batch, Lq queries, Lk keys, H heads, D = inner width, Dh = D / H.
 """
@@ -31,20 +33,52 @@ def attention_weights(q: torch.Tensor, k: torch.Tensor, bias: torch.Tensor | Non
     return logits.softmax(dim=-1)
 
 
+def competitive_attention_weights(
+    q: torch.Tensor, k: torch.Tensor, bias: torch.Tensor | None = None, eps: float = 1e-8
+) -> torch.Tensor:
+    """Slot-attention weights: q [B, H, Lq, Dh], k [B, H, Lk, Dh] -> [B, H, Lq, Lk].
+
+    The softmax runs over the queries (axis Lq), so the queries compete for each key: a key's
+    attention is shared out among them and sums to 1. Each query then takes the weighted mean of
+    the keys it won (renormalised over Lk), so its row still sums to 1. Locatello et al. 2020.
+    """
+    logits = q @ k.transpose(-2, -1) * q.shape[-1] ** -0.5
+    if bias is not None:
+        logits = logits + bias
+    shares = logits.softmax(dim=-2) + eps  # [B, H, Lq, Lk]: sums to 1 (+ Lq eps) over Lq
+    return shares / shares.sum(dim=-1, keepdim=True)
+
+
 class MultiHeadAttention(nn.Module):
     """Attention of queries [B, Lq, query_dim] over a context [B, Lk, context_dim].
 
     Q, K, V are projected to `dim` (d_model of the paper) split into `heads`; the output is
     projected back to query_dim. `bias` is an additive logit bias broadcastable to
     [B, H, Lq, Lk] (the azimuth prior).
+
+    compete: the queries compete for the keys (competitive_attention_weights) instead of each
+    query's softmax over the keys. query_temperatures=Lq: a learned temperature per query
+    (exp of a parameter, 1 at init) multiplies that query's logits in every head.
     """
 
-    def __init__(self, *, query_dim: int, context_dim: int, heads: int, dim: int | None = None):
+    def __init__(
+        self,
+        *,
+        query_dim: int,
+        context_dim: int,
+        heads: int,
+        dim: int | None = None,
+        compete: bool = False,
+        query_temperatures: int | None = None,
+    ):
         super().__init__()
         dim = query_dim if dim is None else dim
         if dim % heads != 0:
             raise ValueError(f"attention heads={heads} does not divide its width dim={dim}")
         self.heads = heads
+        self.compete = bool(compete)
+        # [Lq, 1]: scales q of each query, i.e. its logits, shared by the heads.
+        self.log_temperature = None if query_temperatures is None else nn.Parameter(torch.zeros(query_temperatures, 1))
         self.to_q = nn.Linear(query_dim, dim)
         self.to_k = nn.Linear(context_dim, dim)
         self.to_v = nn.Linear(context_dim, dim)
@@ -63,10 +97,15 @@ class MultiHeadAttention(nn.Module):
         return_attention: bool = False,
     ):
         q, k, v = self._split(self.to_q(x)), self._split(self.to_k(context)), self._split(self.to_v(context))
+        if self.log_temperature is not None:
+            q = q * self.log_temperature.exp().to(q.dtype)  # [B, H, Lq, Dh] * [Lq, 1]
         if bias is not None:
             bias = bias.to(q.dtype)  # under autocast q is bf16/fp16; SDPA kernels want the mask to match
         weights = None
-        if return_attention:
+        if self.compete:
+            weights = competitive_attention_weights(q, k, bias)  # [B, H, Lq, Lk]
+            out = weights.to(v.dtype) @ v
+        elif return_attention:
             weights = attention_weights(q, k, bias)  # [B, H, Lq, Lk]
             out = weights @ v
         else:
@@ -107,12 +146,15 @@ class CrossAttentionBlock(nn.Module):
         dim: int | None = None,
         mlp_ratio: float = 1.0,
         residual: bool = True,
+        compete: bool = False,
+        query_temperatures: int | None = None,
     ):
         super().__init__()
         self.residual = residual
         self.norm_query = nn.LayerNorm(query_dim)
         self.norm_context = nn.LayerNorm(context_dim)
-        self.attn = MultiHeadAttention(query_dim=query_dim, context_dim=context_dim, heads=heads, dim=dim)
+        self.attn = MultiHeadAttention(query_dim=query_dim, context_dim=context_dim, heads=heads, dim=dim,
+                                       compete=compete, query_temperatures=query_temperatures)
         self.norm_mlp = nn.LayerNorm(query_dim)
         self.mlp = FeedForward(query_dim, mlp_ratio)
 

@@ -13,6 +13,9 @@ Trainability options (all off in the paper configs): latent_init_std, residual_d
 azimuth attention bias: latent j gets a home azimuth 2 pi j / N and kappa * cos(azimuth - home)
 is added to the logits of both cross-attentions (azimuth of the token's ray, of the BEV cell).
 It breaks the symmetry of near-identical latents from the first step.
+Geometry-free symmetry breaking (also off by default): latent_init="orthogonal",
+latent_competition (the latents compete for the tokens, slot-attention style) and
+latent_temperature (a learned temperature per latent in the input cross-attention).
 """
 
 from __future__ import annotations
@@ -36,6 +39,24 @@ def two_layer_mlp(in_dim: int, out_dim: int) -> nn.Sequential:
 def horizontal_unit(xy: torch.Tensor) -> torch.Tensor:
     """(cos a, sin a) of the azimuth a = atan2(y, x) of vectors [..., >=2]."""
     return F.normalize(xy[..., :2], dim=-1, eps=1e-6)
+
+
+LATENT_INITS = ("normal", "orthogonal")
+
+
+def initial_latents(num_latents: int, latent_dim: int, init: str, std: float) -> torch.Tensor:
+    """The initial latent array [N, M].
+
+    normal: N(0, std) clamped to [-2, 2] (the official init, std 0.02).
+    orthogonal: orthonormal rows (orthonormal columns when N > M), scaled so that the entries
+    have the RMS std of the normal init; not clamped, which would undo the orthogonality.
+    """
+    if init == "normal":
+        return torch.randn(num_latents, latent_dim).mul_(std).clamp_(-2.0, 2.0)
+    if init == "orthogonal":
+        # An orthogonal [N, M] matrix has RMS entry 1 / sqrt(max(N, M)).
+        return nn.init.orthogonal_(torch.empty(num_latents, latent_dim)).mul_(std * max(num_latents, latent_dim) ** 0.5)
+    raise ValueError(f"latents.init={init!r}: must be one of {list(LATENT_INITS)}")
 
 
 class LaRa(nn.Module):
@@ -62,6 +83,9 @@ class LaRa(nn.Module):
         bev_cnn_width: int = 64,
         azimuth_bias_kappa: float = 0.0,
         azimuth_bias_learned: bool = False,
+        latent_init: str = "normal",
+        latent_competition: bool = False,
+        latent_temperature: bool = False,
         num_cameras: int | None = None,
         image_size=None,
     ):
@@ -92,14 +116,15 @@ class LaRa(nn.Module):
         self.mlp_ray = two_layer_mlp(input_embedding.out_dim, embed_dim)
         self.mlp_bev = two_layer_mlp(query_embedding.out_dim, query_dim)
 
-        # Official init: N(0, 0.02) clamped to [-2, 2].
-        self.latents = nn.Parameter(torch.randn(num_latents, latent_dim).mul_(latent_init_std).clamp_(-2.0, 2.0))
+        self.latents = nn.Parameter(initial_latents(num_latents, latent_dim, latent_init, latent_init_std))
         self.encoder_block = CrossAttentionBlock(
             query_dim=latent_dim,
             context_dim=encoder.out_channels + embed_dim,
             heads=cross_heads,
             mlp_ratio=mlp_ratio,
             residual=True,
+            compete=latent_competition,
+            query_temperatures=num_latents if latent_temperature else None,
         )
         self.self_blocks = nn.ModuleList(
             SelfAttentionBlock(dim=latent_dim, heads=self_heads, mlp_ratio=mlp_ratio) for _ in range(num_layers)

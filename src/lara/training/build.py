@@ -56,6 +56,9 @@ def build_model(cfg: DictConfig, *, num_cameras: int, grid: BevGrid, num_outputs
         bev_cnn_width=int(dec.bev_cnn_width),
         azimuth_bias_kappa=float(az.kappa),
         azimuth_bias_learned=bool(az.learned),
+        latent_init=str(lat.init),
+        latent_competition=bool(lat.compete),
+        latent_temperature=bool(lat.temperature),
         num_cameras=num_cameras,
         image_size=tuple(image_size),
     )
