@@ -46,6 +46,7 @@ azimuth_bias:
   kappa: 16.0              # 0 = off (paper); see docs/trainability.md
   learned: false           # learn kappa
   fade_steps: 0            # >0: scale the bias from 1 to 0 over this many steps
+encoder_pretraining: null  # trainability=pretrained_encoder: load the encoder src/pretrain_encoder.py cached for these settings
 
 optim:
   lr: 2.0e-3

@@ -58,12 +58,20 @@ def _require_hub(name: str) -> None:
         ) from err
 
 
-def load_backbone_checkpoint(model: nn.Module, path: str | os.PathLike) -> None:
-    """Load a timm/torch state dict (optionally wrapped in 'state_dict' / 'model') into the cut backbone.
+def load_encoder_checkpoint(encoder: nn.Module, path: str | os.PathLike) -> None:
+    """Load encoder.checkpoint, a torch state dict (optionally wrapped in 'state_dict' / 'model').
 
-    Keys of the parts that were cut away (later stages, classifier) are ignored; any key the
-    cut backbone needs and the file lacks is an error.
+    A whole ImageEncoder state dict (keys backbone.* and fuse.*, as src/pretrain_encoder.py
+    writes it) loads into the backbone and the fusion convs. Any other is a timm state dict of
+    the backbone: keys of the parts that were cut away (later stages, classifier) are ignored,
+    and the fusion convs keep their init. Any key the module needs and the file lacks is an error.
     """
+    state = read_state_dict(path)
+    load_state(encoder if any(k.startswith("fuse.") for k in state) else encoder.backbone, state, path)
+
+
+def read_state_dict(path: str | os.PathLike) -> dict:
+    """The state dict in a torch file, unwrapped from 'state_dict' / 'model' and DDP's 'module.'."""
     path = Path(path).expanduser()
     if not path.is_file():
         raise FileNotFoundError(f"encoder.checkpoint={path}: no such file")
@@ -76,12 +84,16 @@ def load_backbone_checkpoint(model: nn.Module, path: str | os.PathLike) -> None:
             state = state[key]
     if not isinstance(state, dict):
         raise RuntimeError(f"encoder.checkpoint={path}: holds a {type(state).__name__}, not a state dict")
-    state = {k.removeprefix("module."): v for k, v in state.items()}
+    return {k.removeprefix("module."): v for k, v in state.items()}
+
+
+def load_state(model: nn.Module, state: dict, path: str | os.PathLike) -> None:
+    """Load the keys `model` needs from `state` (read from `path`), strictly; extra keys are ignored."""
     needed = model.state_dict()
     missing = [k for k in needed if k not in state]
     if missing:
         raise RuntimeError(
-            f"encoder.checkpoint={path}: lacks {len(missing)} of the {len(needed)} backbone weights, "
+            f"encoder.checkpoint={path}: lacks {len(missing)} of the {len(needed)} weights it needs, "
             f"e.g. {missing[:3]} (is it a state dict of this encoder.name?)"
         )
     mismatched = [k for k in needed if state[k].shape != needed[k].shape]
@@ -105,7 +117,8 @@ class ImageEncoder(nn.Module):
     """[N, 3, H, W] -> [N, out_channels, ceil(H / 8), ceil(W / 8)].
 
     pretrained: download timm's ImageNet weights (needs the hub); checkpoint: a local state-dict
-    file of the same timm model, which takes precedence and needs no network.
+    file of the same timm model, or of this whole encoder (src/pretrain_encoder.py), which takes
+    precedence and needs no network.
     """
 
     stride = 8
@@ -125,12 +138,12 @@ class ImageEncoder(nn.Module):
         self.indices = [_feature_index(backbone, 8, name), _feature_index(backbone, 16, name)]
         # Drop the stages after stride 16 and the classifier: they are never used.
         backbone.prune_intermediate_layers(self.indices, prune_norm=True, prune_head=True)
-        if checkpoint:
-            load_backbone_checkpoint(backbone, checkpoint)
         self.backbone = backbone
         c8, c16 = (backbone.feature_info[i]["num_chs"] for i in self.indices)
         self.out_channels = out_channels
         self.fuse = nn.Sequential(conv_bn_relu(c8 + c16, out_channels), conv_bn_relu(out_channels, out_channels))
+        if checkpoint:
+            load_encoder_checkpoint(self, checkpoint)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         if images.ndim != 4 or images.shape[1] != 3:

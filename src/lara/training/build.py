@@ -31,7 +31,14 @@ def build_model(cfg: DictConfig, *, num_cameras: int, grid: BevGrid, num_outputs
     nx, ny = grid.shape
     if q < 1 or nx % q or ny % q:
         raise ValueError(f"decoder.query_downsample={q} must divide the grid shape {grid.shape}")
-    encoder = instantiate(cfg.encoder)
+    encoder_cfg = cfg.encoder
+    if cfg.get("encoder_pretraining") is not None:
+        # trainability=pretrained_encoder: the encoder src/pretrain_encoder.py cached for these settings.
+        from lara.training.pretrain_encoder import find_checkpoint
+
+        encoder_cfg = {**OmegaConf.to_container(cfg.encoder, resolve=True),
+                       "checkpoint": str(find_checkpoint(cfg.encoder, cfg.encoder_pretraining))}
+    encoder = instantiate(encoder_cfg)
     input_embedding = instantiate(cfg.input_emb, num_cameras=num_cameras)
     query_embedding = instantiate(cfg.query, grid_shape=(nx // q, ny // q))
     lat, dec, az = cfg.latents, cfg.decoder, cfg.azimuth_bias
