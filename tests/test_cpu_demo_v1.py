@@ -4,7 +4,8 @@ The literal below is the resolved config of the first point of `sweep=input_embe
 (input_emb=rays, seed=0), captured before these sweeps used the bundle, when they pinned
 `decoder.residual: true` line by line. The other two sweeps differ from it only in the keys
 listed. `max_minutes` (a safety cap, result-neutral) and `data.cache_dir` (needs Hydra's
-runtime) are left out.
+runtime) are left out. Keys added since whose default is the behaviour measured (options off:
+latents.init/compete/temperature, encoder_pretraining) are in it with that default.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ INPUT_EMBEDDINGS_CPU_FIRST_POINT = {
     'encoder.name': 'mobilenetv3_small_100',
     'encoder.out_channels': 128,
     'encoder.pretrained': False,
+    'encoder_pretraining': None,
     'fail_for_test': False,
     'grid.resolution': 0.5,
     'grid.x_max': 25.0,
@@ -67,9 +69,12 @@ INPUT_EMBEDDINGS_CPU_FIRST_POINT = {
     'latents.M': 128,
     'latents.N': 128,
     'latents.cross_heads': 4,
+    'latents.compete': False,
+    'latents.init': 'normal',
     'latents.init_std': 1.0,
     'latents.mlp_ratio': 1.0,
     'latents.self_heads': 4,
+    'latents.temperature': False,
     'logger.entity': None,
     'logger.kind': 'wandb',
     'logger.log_model': False,

@@ -1,0 +1,233 @@
+"""The geometry-free trainability candidates (docs/trainability.md): each builds and learns a step,
+latent competition normalises as slot attention does, the azimuth curriculum leaves no prior in
+the final checkpoint, and the encoder pretraining is one cached command that the recipe loads."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from conftest import REPO, compose
+from lara.geometry import BevGrid
+from lara.model.attention import MultiHeadAttention, attention_weights, competitive_attention_weights
+from lara.model.lara import initial_latents
+from lara.training.build import build_datamodule, build_model, build_module
+
+CANDIDATES = ["azimuth_curriculum", "latent_competition", "orthogonal_temperature", "pretrained_encoder"]
+# A tiny pretraining: 2 + 1 samples, 2 steps of 4 images.
+TINY_PRETRAINING = ["encoder_pretraining.num_samples=2", "encoder_pretraining.eval_samples=1",
+                    "encoder_pretraining.steps=2", "encoder_pretraining.batch_size=4",
+                    "encoder_pretraining.log_every=1"]
+
+
+def run(script: str, args, cwd):
+    env = {"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(cwd), "WANDB_MODE": "disabled"}
+    proc = subprocess.run([sys.executable, str(REPO / "src" / script), *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, f"{script} {' '.join(args)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
+    return proc
+
+
+@pytest.fixture(scope="module")
+def pretrained(tmp_path_factory):
+    """Two calls of the tiny pretraining command: (overrides, path, first output, second output, mtime)."""
+    root = tmp_path_factory.mktemp("pretrain")
+    overrides = [*TINY_PRETRAINING, f"encoder_pretraining.cache_dir={root / 'encoders'}"]
+    first = run("pretrain_encoder.py", [*overrides, "hydra.run.dir=first"], root).stdout
+    files = sorted((root / "encoders").glob("*.pt"))
+    assert len(files) == 1, files
+    mtime = files[0].stat().st_mtime_ns
+    second = run("pretrain_encoder.py", [*overrides, "hydra.run.dir=second"], root).stdout
+    return overrides, files[0], first, second, mtime
+
+
+def tiny_inputs(cfg, batch: int = 1):
+    """Images, intrinsics and cam_to_ego of a tiny SimScenes test batch."""
+    dm = build_datamodule(cfg)
+    dm.setup("test")
+    b = next(iter(dm.test_dataloader()))
+    return dm, b["images"][:batch], b["intrinsics"][:batch], b["cam_to_ego"][:batch]
+
+
+def tiny_model(cfg):
+    h, w = cfg.data.image_size
+    return build_model(cfg, num_cameras=6, grid=BevGrid.from_config(cfg.grid), num_outputs=1, image_size=(h, w))
+
+
+# ---- every candidate --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("candidate", CANDIDATES)
+def test_each_candidate_builds_and_takes_a_training_step(candidate, pretrained):
+    overrides = pretrained[0] if candidate == "pretrained_encoder" else []
+    cfg = compose(["experiment=tiny", f"trainability={candidate}", *overrides])
+    torch.manual_seed(0)
+    model = tiny_model(cfg)
+    _, images, k, e = tiny_inputs(cfg, batch=2)
+    logits = model(images, k, e)
+    assert logits.shape == (2, 1, *BevGrid.from_config(cfg.grid).shape) and torch.isfinite(logits).all()
+    logits.mean().backward()
+    assert model.latents.grad is not None and model.latents.grad.abs().sum() > 0
+    # What the candidate is: nothing else of the CPU default changes, and no bias at evaluation
+    # unless it is faded out.
+    assert cfg.latents.init_std == 1.0 and cfg.decoder.residual is False
+    assert cfg.azimuth_bias.kappa == (16.0 if candidate == "azimuth_curriculum" else 0.0)
+    assert (cfg.azimuth_bias.fade_steps > 0) == (candidate == "azimuth_curriculum")
+
+
+def test_the_candidates_are_off_by_default():
+    cfg = compose([])
+    assert (cfg.latents.init, cfg.latents.compete, cfg.latents.temperature) == ("normal", False, False)
+    assert cfg.encoder_pretraining is None and cfg.azimuth_bias.fade_steps == 0
+    model = tiny_model(compose(["experiment=tiny"]))
+    assert model.encoder_block.attn.compete is False and model.encoder_block.attn.log_temperature is None
+
+
+# ---- latent competition -----------------------------------------------------------------------
+
+def test_competition_weights_by_hand():
+    # 2 latents x 2 tokens, logits [[0, 0], [log 3, 0]] (q = k = 0, the logits as a bias).
+    # Over the latents: token 0 -> [1/4, 3/4], token 1 -> [1/2, 1/2]; then each latent's
+    # row renormalised over the tokens: [1/3, 2/3] and [3/5, 2/5].
+    q, k = torch.zeros(1, 1, 2, 4, dtype=torch.float64), torch.zeros(1, 1, 2, 4, dtype=torch.float64)
+    bias = torch.tensor([[0.0, 0.0], [math.log(3.0), 0.0]], dtype=torch.float64)
+    w = competitive_attention_weights(q, k, bias, eps=0.0)[0, 0]
+    torch.testing.assert_close(w, torch.tensor([[1 / 3, 2 / 3], [3 / 5, 2 / 5]], dtype=torch.float64))
+
+
+def test_competition_normalises_over_the_latents_then_the_tokens():
+    g = torch.Generator().manual_seed(0)
+    q, k = torch.randn(2, 3, 5, 8, generator=g), torch.randn(2, 3, 7, 8, generator=g)
+    w = competitive_attention_weights(q, k)  # [B, H, latents, tokens]
+    torch.testing.assert_close(w.sum(-1), torch.ones(2, 3, 5))  # a weighted mean over tokens per latent
+    # The softmax runs over the latent axis: a logit shift common to all latents for one token
+    # changes nothing, while each latent's ordinary softmax over the tokens does change.
+    shift = torch.randn(1, 1, 1, 7, generator=g) * 3
+    torch.testing.assert_close(competitive_attention_weights(q, k, shift), w)
+    assert not torch.allclose(attention_weights(q, k, shift), attention_weights(q, k))
+    # A token whose logit is far higher for latent 0 than for the others goes to latent 0 alone.
+    bias = torch.zeros(1, 1, 5, 7)
+    bias[..., 0, 3] = 50.0
+    w = competitive_attention_weights(q, k, bias)
+    assert (w[:, :, 1:, 3] < 1e-6).all() and (w[:, :, 0, 3] > w[:, :, 0, :3].max(-1).values).all()
+
+
+def test_the_models_input_attention_competes():
+    cfg = compose(["experiment=tiny", "trainability=latent_competition"])
+    model = tiny_model(cfg)
+    _, images, k, e = tiny_inputs(cfg)
+    logits, attention = model(images, k, e, return_attention=True)
+    w = attention["input"]  # [B, H, N, C*h*w]
+    assert w.shape[2] == cfg.latents.N
+    torch.testing.assert_close(w.sum(-1), torch.ones(w.shape[:3]))
+    # The weights returned are the ones the output is made of: the same logits without asking
+    # (up to rounding: asked for, the decoder's attention is explicit instead of SDPA), and not
+    # those of ordinary attention.
+    torch.testing.assert_close(model(images, k, e), logits, atol=1e-3, rtol=1e-3)
+    model.encoder_block.attn.compete = False
+    assert not torch.allclose(model(images, k, e), logits, atol=1e-2, rtol=1e-2)
+
+
+# ---- orthogonal latents and per-latent temperature --------------------------------------------
+
+@pytest.mark.parametrize("n, m", [(8, 32), (32, 8)])
+def test_orthogonal_latents_have_the_rms_of_the_normal_init(n, m):
+    torch.manual_seed(0)
+    x = initial_latents(n, m, "orthogonal", 1.0)
+    gram = x @ x.T if n <= m else x.T @ x  # rows orthogonal, or columns when N > M
+    scale = gram.diagonal().mean()
+    torch.testing.assert_close(gram, scale * torch.eye(min(n, m)), atol=1e-4 * scale.item(), rtol=0)
+    assert x.pow(2).mean().sqrt().item() == pytest.approx(1.0, rel=1e-4)
+
+
+def test_a_bad_latent_init_names_the_key_and_the_choices():
+    with pytest.raises(ValueError, match=r"latents.init='uniform'.*normal.*orthogonal"):
+        initial_latents(4, 4, "uniform", 1.0)
+
+
+def test_the_temperature_of_a_latent_scales_its_logits():
+    torch.manual_seed(0)
+    plain = MultiHeadAttention(query_dim=8, context_dim=6, heads=2)
+    tempered = MultiHeadAttention(query_dim=8, context_dim=6, heads=2, query_temperatures=3)
+    tempered.load_state_dict(plain.state_dict(), strict=False)
+    assert tempered.log_temperature.shape == (3, 1) and (tempered.log_temperature == 0).all()  # 1 at init
+    x, ctx = torch.randn(2, 3, 8), torch.randn(2, 5, 6)
+    torch.testing.assert_close(tempered(x, ctx), plain(x, ctx))
+    with torch.no_grad():
+        tempered.log_temperature.fill_(math.log(2.0))
+        plain.to_q.weight.mul_(2.0), plain.to_q.bias.mul_(2.0)  # doubled queries = doubled logits
+    torch.testing.assert_close(tempered(x, ctx), plain(x, ctx))
+
+
+# ---- the azimuth curriculum leaves no prior -------------------------------------------------
+
+def test_azimuth_curriculum_final_checkpoint_has_no_prior_and_ignores_extrinsics(tmp_path):
+    # 4 steps with the bias faded over the first 2: the end of training is bias-free.
+    run("train.py", ["experiment=tiny", "trainability=azimuth_curriculum", "azimuth_bias.fade_steps=2",
+                     "input_emb=fourier", "run_test=false", "hydra.run.dir=run"], tmp_path)
+    ckpts = sorted((tmp_path / "run" / "checkpoints").glob("*.ckpt"))
+    assert {p.name.split("-")[0] for p in ckpts} == {"best", "last.ckpt"}, ckpts
+    for path in ckpts:
+        ckpt = torch.load(path, weights_only=False)
+        assert ckpt["state_dict"]["model.azimuth_bias_scale"].item() == 0.0, path.name
+        assert ckpt["state_dict"]["model.azimuth_kappa"].item() == 16.0  # the bias exists, faded out
+    ckpt = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=False)
+    cfg = OmegaConf.create(ckpt["lara_config"])
+    dm, images, k, e = tiny_inputs(cfg)
+    module = build_module(cfg, dm)
+    module.load_state_dict(ckpt["state_dict"])
+    model = module.model.eval()
+    # Another rig: every camera yawed by its own angle and moved; a pixel-only embedding and no
+    # prior must give the same output, bit for bit.
+    g = torch.Generator().manual_seed(0)
+    yaw = torch.rand(e.shape[1], generator=g) * 2 * math.pi
+    rot = torch.zeros(e.shape[1], 4, 4)
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = yaw.cos(), -yaw.sin(), yaw.sin(), yaw.cos()
+    rot[:, 2, 2] = rot[:, 3, 3] = 1.0
+    rot[:, :3, 3] = torch.randn(e.shape[1], 3, generator=g)
+    other = rot @ e
+    assert not torch.allclose(other, e)
+    with torch.no_grad():
+        out = model(images, k, e)
+        assert torch.equal(model(images, k, other), out)
+        # The test can fail: with the bias back on, the same change of extrinsics shows.
+        model.set_azimuth_bias_scale(1.0)
+        assert not torch.allclose(model(images, k, other), model(images, k, e))
+
+
+# ---- encoder pretraining ------------------------------------------------------------------------
+
+def test_pretraining_writes_its_checkpoint_once_and_reuses_it(pretrained):
+    _, path, first, second, mtime = pretrained
+    assert "pretrained in" in first and str(path) in first and "mask IoU" in first
+    assert "found the cached encoder" in second and str(path) in second and "it took" in second
+    assert path.stat().st_mtime_ns == mtime  # not rewritten
+    assert path.with_suffix(".json").is_file()
+
+
+def test_the_recipe_loads_the_pretrained_encoder(pretrained):
+    overrides, path = pretrained[0], pretrained[1]
+    saved = torch.load(path, weights_only=True)
+    assert any(k.startswith("backbone.") for k in saved) and any(k.startswith("fuse.") for k in saved)
+    model = tiny_model(compose(["experiment=tiny", "trainability=pretrained_encoder", *overrides]))
+    loaded = model.encoder.state_dict()
+    assert loaded.keys() == saved.keys()
+    for key, value in saved.items():
+        assert torch.equal(loaded[key], value), key
+    # A fresh encoder differs: the weights come from the file.
+    fresh = tiny_model(compose(["experiment=tiny", "trainability=latent_competition"])).encoder.state_dict()
+    assert not torch.equal(fresh["fuse.0.0.weight"], saved["fuse.0.0.weight"])
+
+
+def test_other_pretraining_settings_are_not_found_and_say_how_to_pretrain(pretrained):
+    overrides = [o for o in pretrained[0] if not o.startswith("encoder_pretraining.steps=")]
+    cfg = compose(["experiment=tiny", "trainability=pretrained_encoder", *overrides, "encoder_pretraining.steps=3"])
+    with pytest.raises(FileNotFoundError, match=r"no pretrained encoder at .*python src/pretrain_encoder.py"):
+        tiny_model(cfg)
+    cfg = compose(["experiment=tiny", "trainability=pretrained_encoder", *pretrained[0], "encoder.checkpoint=/x.pt"])
+    with pytest.raises(ValueError, match=r"encoder.checkpoint=/x.pt.*set encoder.checkpoint=null"):
+        tiny_model(cfg)
