@@ -63,7 +63,10 @@ class Ablation:
 
 
 def known_sweeps(sweeps_dir: Path = SWEEPS_DIR) -> list[str]:
-    return sorted(p.stem for p in Path(sweeps_dir).glob("*.yaml"))
+    """The sweeps with a dashboard: those that vary one key besides the seed. A screening of two
+    factors (geometry_free_search_cpu: recipe x input_emb) is read with src/report.py instead."""
+    paths = sorted(Path(sweeps_dir).glob("*.yaml"))
+    return [p.stem for p in paths if sum(len(v) > 1 for k, v in sweep_grid(p.stem, sweeps_dir).items() if k != SEED_KEY) == 1]
 
 
 def sweep_grid(sweep: str, sweeps_dir: Path = SWEEPS_DIR) -> dict[str, list[str]]:
