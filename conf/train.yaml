@@ -11,7 +11,8 @@ defaults:
   - logger: wandb
   - launcher: basic
   - _self_
-  - trainability: null     # paper | init_std | residual | azimuth | azimuth_std (= the default) | all (docs/trainability.md)
+  - conventions: current   # current | v1 (the conventions the CPU tables in docs/results/ were measured with)
+  - trainability: null     # paper | init_std | residual | azimuth | azimuth_std (= the default) | all, and the geometry-free candidates (docs/trainability.md)
   - experiment: null
   - sweep: null
   - debug: null            # fast_dev_run | overfit | limit | profiler (conf/debug/)
@@ -27,6 +28,8 @@ existing_run: refuse       # a single run into a dir that holds a finished run: 
 fail_for_test: false       # tests: raise right after setup to exercise the failure path
 matmul_precision: high     # torch.set_float32_matmul_precision (TF32 on Ampere+ GPUs)
 
+learned_embedding_init_std: 1.0  # N(0, std) start of the learned camera-index embedding and BEV query
+                                 # (official code: torch.randn, std 1)
 embed_dim: 128             # MLP_ray width (paper: 128)
 latents:
   N: 128                   # number of latents (paper: 256)
@@ -35,6 +38,9 @@ latents:
   cross_heads: 4           # input cross-attention heads (paper: 32)
   self_heads: 4            # self-attention heads (paper: 16)
   init_std: 1.0            # latent init N(0, std) clamped to [-2, 2] (paper: 0.02)
+  init: normal             # normal | orthogonal (orthogonal rows with the RMS of init_std); docs/trainability.md
+  compete: false           # latents compete for the tokens in the input cross-attention (slot attention)
+  temperature: false       # a learned temperature per latent in the input cross-attention
   mlp_ratio: 1.0           # MLP hidden width / d_model (official code: 1)
 decoder:
   heads: 4                 # decoder cross-attention heads (paper: 16)
@@ -46,6 +52,7 @@ azimuth_bias:
   kappa: 16.0              # 0 = off (paper); see docs/trainability.md
   learned: false           # learn kappa
   fade_steps: 0            # >0: scale the bias from 1 to 0 over this many steps
+encoder_pretraining: null  # trainability=pretrained_encoder: load the encoder src/pretrain_encoder.py cached for these settings
 
 optim:
   lr: 2.0e-3

@@ -5,6 +5,8 @@
 # the runs on changed rigs with src/rig_transfer.py (docs/results/rig_transfer.md).
 #   python src/train.py -m sweep=azimuth_fade_cpu logger=csv        # 4 points, about 50 min on 2 cores
 #   python src/rig_transfer.py sweep_dir=multirun/azimuth_fade_cpu
+defaults:
+  - override /conventions: v1   # the conventions its table in docs/results/ was measured with
 sweep_name: azimuth_fade_cpu
 azimuth_bias:
   fade_steps: 2000

@@ -4,6 +4,8 @@
 # fixed number of steps per point so the learning curves compare step for step.
 #   python src/train.py -m sweep=trainability_cpu        # 12 points, about 70 min on 2 cores
 #   python src/report.py multirun/trainability_cpu
+defaults:
+  - override /conventions: v1   # the conventions its table in docs/results/ was measured with
 sweep_name: trainability_cpu
 run_test: false
 trainer:

@@ -7,11 +7,18 @@ import os
 import pytest
 import torch
 
-# Re-exported for test modules that import them from conftest.
-from helpers import CONF, FIXTURE, REPO, SHARED, compose  # noqa: F401
-
 os.environ.setdefault("WANDB_MODE", "disabled")
 torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+
+
+@pytest.fixture(autouse=True)
+def no_hydra_config_left_behind():
+    """A test that sets HydraConfig (helpers.compose_train) must not hand it to the next test:
+    train(cfg) would take that stale config's output dir for its own."""
+    yield
+    from hydra.core.hydra_config import HydraConfig
+
+    HydraConfig.instance().cfg = None
 
 
 @pytest.fixture

@@ -4,9 +4,11 @@ The literal below is the resolved config of the first point of `sweep=input_embe
 (input_emb=rays, seed=0), captured before these sweeps used the bundle, when they pinned
 `decoder.residual: true` line by line. The other two sweeps differ from it only in the keys
 listed. `max_minutes` (a safety cap, result-neutral) and `data.cache_dir` (needs Hydra's
-runtime) are left out. Two kinds of keys were added to the literal since: `model.*`
-(conf/model/lara.yaml, LaRa's arguments, interpolated from the measured keys above them) and
-`logger._target_` (which replaced `logger.kind: wandb`; loggers are result-neutral).
+runtime) are left out. Keys added to the config since are in it with the value that reproduces
+the measured behaviour: `model.*` (conf/model/lara.yaml, LaRa's arguments, interpolated from the
+measured keys), `logger._target_` (which replaced `logger.kind: wandb`; loggers are
+result-neutral), options that are off (latents.init/compete/temperature, encoder_pretraining),
+and the conventions the bundle pins to their old values (encoder.pixel_offset, ...).
 """
 
 from __future__ import annotations
@@ -24,6 +26,16 @@ INPUT_EMBEDDINGS_CPU_FIRST_POINT = {
     'ckpt_path': None,
     'data._target_': 'lara.data.simscenes.SimScenesDataModule',
     'data.batch_size': 4,
+    'data.box_raster': 'centre',
+    'data.total_batch': None,
+    'encoder.backbone_kwargs': None,
+    'encoder.pixel_offset': 3.5,
+    'encoder.stride16_resize': 'stretch',
+    'existing_run': 'refuse',
+    'learned_embedding_init_std': 0.02,
+    'model.latent_competition': False,
+    'model.latent_init': 'normal',
+    'model.latent_temperature': False,
     'data.cache_dir': None,
     'data.calibration_jitter': True,
     'data.cameras': None,
@@ -58,6 +70,7 @@ INPUT_EMBEDDINGS_CPU_FIRST_POINT = {
     'encoder.name': 'mobilenetv3_small_100',
     'encoder.out_channels': 128,
     'encoder.pretrained': False,
+    'encoder_pretraining': None,
     'fail_for_test': False,
     'grid.resolution': 0.5,
     'grid.x_max': 25.0,
@@ -69,9 +82,12 @@ INPUT_EMBEDDINGS_CPU_FIRST_POINT = {
     'latents.M': 128,
     'latents.N': 128,
     'latents.cross_heads': 4,
+    'latents.compete': False,
+    'latents.init': 'normal',
     'latents.init_std': 1.0,
     'latents.mlp_ratio': 1.0,
     'latents.self_heads': 4,
+    'latents.temperature': False,
     'logger.entity': None,
     'logger._target_': 'lightning.pytorch.loggers.WandbLogger',
     'logger.log_model': False,
@@ -165,10 +181,13 @@ def test_measured_sweep_resolves_as_when_measured(sweep):
     assert not changed, f"sweep={sweep} no longer resolves as measured (key: (measured, now)): {changed}"
 
 
-def test_bundle_differs_from_the_default_by_the_residual_decoder():
+def test_bundle_differs_from_the_default_by_the_residual_decoder_and_the_v1_conventions():
     default, bundle = flat_config([]), flat_config(["experiment=cpu_demo_v1"])
-    assert {k for k in default if default[k] != bundle[k]} == {"decoder.residual", "model.residual_decoder"}
-    assert bundle["decoder.residual"] is True
+    assert {k for k in default if default[k] != bundle[k]} == {
+        "decoder.residual", "model.residual_decoder",  # trainability=all
+        "encoder.pixel_offset", "encoder.stride16_resize", "learned_embedding_init_std",  # conventions=v1
+    }
+    assert bundle["decoder.residual"] is True and bundle["encoder.pixel_offset"] == 3.5
 
 
 def test_a_trainability_choice_on_the_command_line_replaces_the_bundle():

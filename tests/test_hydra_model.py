@@ -14,7 +14,7 @@ from lightning.pytorch.callbacks import EarlyStopping, LearningRateMonitor
 from lightning.pytorch.loggers import CSVLogger, WandbLogger
 from omegaconf import OmegaConf
 
-from conftest import compose
+from helpers import compose
 from lara.geometry import BevGrid
 from lara.model.azimuth_prior import AzimuthPrior
 from lara.training.build import build_datamodule, build_logger, build_model, build_module, trainer_kwargs
@@ -29,7 +29,8 @@ DISTINCT = ["experiment=tiny", "embed_dim=24", "latents.N=12", "latents.M=40", "
 
 
 def old_lara_arguments(cfg) -> dict:
-    """The LaRa arguments the builder took from the config by hand before conf/model/lara.yaml."""
+    """The LaRa arguments the builder took from the config by hand before conf/model/lara.yaml
+    (with the geometry-free latent options added since)."""
     lat, dec, az = cfg.latents, cfg.decoder, cfg.azimuth_bias
     return dict(
         embed_dim=int(cfg.embed_dim), num_latents=int(lat.N), latent_dim=int(lat.M), num_layers=int(lat.L),
@@ -37,6 +38,7 @@ def old_lara_arguments(cfg) -> dict:
         mlp_ratio=float(lat.mlp_ratio), latent_init_std=float(lat.init_std), residual_decoder=bool(dec.residual),
         query_dim=int(dec.query_dim), query_downsample=int(dec.query_downsample),
         bev_cnn_width=int(dec.bev_cnn_width), azimuth_bias_kappa=float(az.kappa), azimuth_bias_learned=bool(az.learned),
+        latent_init=str(lat.init), latent_competition=bool(lat.compete), latent_temperature=bool(lat.temperature),
     )
 
 

@@ -2,5 +2,6 @@
 _target_: lara.embeddings.input.CompositeEmbedding
 parts: [rays, cam_idx, fourier]
 options:
-  cam_idx: {init_std: 1.0}   # (official code: torch.randn, std 1)
+  cam_idx:
+    init_std: ${learned_embedding_init_std}
   fourier: {num_bands: 25}

@@ -18,3 +18,8 @@ query_downsample: ${decoder.query_downsample}
 bev_cnn_width: ${decoder.bev_cnn_width}
 azimuth_bias_kappa: ${azimuth_bias.kappa}
 azimuth_bias_learned: ${azimuth_bias.learned}
+# Geometry-free symmetry breaking (docs/trainability.md); configs saved before these keys existed
+# build with them off.
+latent_init: ${oc.select:latents.init,normal}
+latent_competition: ${oc.select:latents.compete,false}
+latent_temperature: ${oc.select:latents.temperature,false}

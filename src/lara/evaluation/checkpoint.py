@@ -28,6 +28,9 @@ def checkpoint_config(ckpt_path, ckpt: dict, *, data=None, grid=None, data_updat
     if not train_cfg:
         raise ValueError(f"ckpt_path: {ckpt_path} has no lara_config (not written by src/train.py)")
     run_cfg = OmegaConf.create(train_cfg)
+    if run_cfg.get("encoder_pretraining") is not None:
+        # The checkpoint holds the trained encoder: the pretraining cache it started from is not needed.
+        run_cfg.encoder_pretraining = None
     if grid is not None:
         run_cfg.grid = grid
     if data is not None:
