@@ -121,8 +121,8 @@ def test_an_attention_peaking_at_one_column_lands_at_that_columns_azimuth():
     attention[cam, :, col] = 1.0  # every row of one column
     attention = attention.reshape(-1) / attention.sum()
 
-    # By hand: column col's centre is pixel 8 col + 3.5; right of the principal point is clockwise.
-    expected = wrap_angle(math.radians(yaws[cam]) - math.atan((STRIDE * col + 3.5 - cx) / fx))
+    # By hand: column col sees pixel 8 col (the encoder's pixel_offset 0); right of the principal point is clockwise.
+    expected = wrap_angle(math.radians(yaws[cam]) - math.atan((STRIDE * col - cx) / fx))
     col_az = column_azimuths(intrinsics, cam_to_ego, feat_hw, STRIDE)
     assert col_az[cam, col] == pytest.approx(float(expected), abs=1e-9)
     intensity = peak_normalised(directional_intensity(attention, 2, feat_hw))

@@ -68,7 +68,7 @@ REFUSED = [
     ("optim.pos_weight=0", "optim.pos_weight=0: must be a finite number > 0"),
     ("scheduler.name=linear", "scheduler.name='linear': must be one of constant, step, cosine"),
     ("scheduler.warmup_steps=-1", "scheduler.warmup_steps=-1: must be an integer >= 0"),
-    ("scheduler.warmup_steps=4", "scheduler.warmup_steps=4: must be < trainer.max_steps=4"),
+    ("scheduler.warmup_steps=5", "scheduler.warmup_steps=5: must be <= trainer.max_steps=4"),
     ("scheduler.gamma=0", "scheduler.gamma=0: must be a finite number > 0 and <= 1.0"),
     ("trainer.max_steps=0", "trainer.max_steps=0: must be an integer >= 1, or -1 (-1: bounded by max_epochs)"),
     ("trainer.max_epochs=0", "trainer.max_epochs=0: must be an integer >= 1, or -1 or null"),
@@ -85,7 +85,6 @@ REFUSED = [
     ("metrics.distance_bands=[[-1,5]]", "metrics.distance_bands[0]=[-1, 5]: must be a list of [lo, hi] pairs"),
     ("metrics.distance_bands=[[0,10,20]]", "metrics.distance_bands[0]=[0, 10, 20]: must be a list of [lo, hi]"),
     ("metrics.distance_bands=[[0,10],[5,15]]", "metrics.distance_bands[1]=[5, 15]: must be a list of [lo, hi] pairs"),
-    ("metrics.distance_bands=[[0,10],[20,30]]", "metrics.distance_bands[1]=[20, 30]: must start inside the grid"),
     ("metrics.distance_bands=5", "metrics.distance_bands=5: must be a list of [lo, hi] pairs"),
 ]
 

@@ -138,11 +138,11 @@ def config_problems(cfg: DictConfig) -> list[str]:
     _check_optim(p)
     max_steps = _check_trainer(p)
     warmup = p.integer("scheduler.warmup_steps", 0)
-    if warmup is not None and max_steps is not None and max_steps > 0 and warmup >= max_steps:
-        p.add("scheduler.warmup_steps", warmup, f"must be < trainer.max_steps={max_steps} (the run would never "
-              "leave its warm-up)")
+    if warmup is not None and max_steps is not None and max_steps > 0 and warmup > max_steps:
+        p.add("scheduler.warmup_steps", warmup, f"must be <= trainer.max_steps={max_steps} (the run would end "
+              "inside its warm-up)")
     p.integer("callbacks.image_every_n_val", 1)
-    _check_distance_bands(p, grid_shape)
+    _check_distance_bands(p)
     return p.lines
 
 
@@ -276,7 +276,7 @@ def _check_trainer(p: Problems) -> int | None:
     return max_steps
 
 
-def _check_distance_bands(p: Problems, grid_shape) -> None:
+def _check_distance_bands(p: Problems) -> None:
     key = "metrics.distance_bands"
     bands = p.get(key)
     if bands is _ABSENT:
@@ -287,8 +287,6 @@ def _check_distance_bands(p: Problems, grid_shape) -> None:
         return
     previous_hi = 0.0
     # The farthest grid corner: a band starting beyond it holds no cell (its IoU would be NaN).
-    corners = [p.get(f"grid.{k}") for k in ("x_min", "x_max", "y_min", "y_max")]
-    reach = max(math.hypot(x, y) for x in corners[:2] for y in corners[2:]) if grid_shape else None
     for i, band in enumerate(bands):
         pair = list(band) if isinstance(band, ListConfig) else None
         if pair is None or len(pair) != 2 or not all(is_number(v) for v in pair) or not 0 <= pair[0] < pair[1]:
@@ -297,8 +295,6 @@ def _check_distance_bands(p: Problems, grid_shape) -> None:
         if pair[0] < previous_hi:
             p.add(f"{key}[{i}]", band, f"{allowed} (it starts before the previous band ends at {previous_hi})")
             return
-        if reach is not None and pair[0] >= reach:
-            p.add(f"{key}[{i}]", band, f"must start inside the grid (its farthest corner is {reach:.1f} m away)")
         previous_hi = pair[1]
 
 

@@ -38,11 +38,14 @@ def load_checkpoint(path) -> tuple[Path, dict]:
         ckpt = torch.load(p, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:
         found = re.search(r"GLOBAL (\S+)", str(e))
-        what = f" ({found.group(1)})" if found else ""
+        if not found:  # not a pickle at all (a text file, a truncated file); torch's advice to load it
+            # with weights_only=False is not repeated: that is what must not be done with such a file
+            reason = str(e).split("WeightsUnpickler error:")[-1].strip().splitlines()[0]
+            raise ValueError(f"ckpt_path: {p} is not a readable checkpoint ({reason})") from None
         raise ValueError(
-            f"ckpt_path: {p} holds a Python object{what} that is not a tensor or a plain container; it was "
-            "refused without running it (loading such an object can run any code). Checkpoints written by src/train.py hold "
-            "none: this file was written by something else."
+            f"ckpt_path: {p} holds a Python object ({found.group(1)}) that is not a tensor or a plain container; it "
+            "was refused without running it (loading such an object can run any code). Checkpoints written by "
+            "src/train.py hold none: this file was written by something else."
         ) from None
     except Exception as e:  # corrupt, truncated or not a torch file
         raise ValueError(f"ckpt_path: {p} is not a readable checkpoint ({type(e).__name__}: {e})") from e
