@@ -12,7 +12,8 @@ defaults:
   - launcher: basic
   - _self_
   - conventions: current   # current | v1 (the conventions the CPU tables in docs/results/ were measured with)
-  - trainability: null     # paper | init_std | residual | azimuth | azimuth_std (= the default) | all, and the geometry-free candidates (docs/trainability.md)
+  - trainability: azimuth_std  # sets latents.init_std, decoder.residual, azimuth_bias.kappa: paper | init_std | residual
+                               # | azimuth | azimuth_std | all | the geometry-free candidates (docs/trainability.md)
   - experiment: null
   - sweep: null
   - debug: null            # fast_dev_run | overfit | limit | profiler (conf/debug/)
@@ -33,23 +34,23 @@ learned_embedding_init_std: 1.0  # N(0, std) start of the learned camera-index e
 embed_dim: 128             # MLP_ray width (paper: 128)
 latents:
   N: 128                   # number of latents (paper: 256)
-  M: 128                   # latent width (paper: 256)
-  L: 2                     # self-attention layers (paper: 4)
+  M: 128                   # latent width (official code: 256)
+  L: 2                     # self-attention layers (official code: 4)
   cross_heads: 4           # input cross-attention heads (paper: 32)
-  self_heads: 4            # self-attention heads (paper: 16)
-  init_std: 1.0            # latent init N(0, std) clamped to [-2, 2] (paper: 0.02)
+  self_heads: 4            # self-attention heads (official code: 16)
+  # init_std: latent init N(0, std) clamped to [-2, 2], set by trainability (official code: 0.02)
   init: normal             # normal | orthogonal (orthogonal rows with the RMS of init_std); docs/trainability.md
   compete: false           # latents compete for the tokens in the input cross-attention (slot attention)
   temperature: false       # a learned temperature per latent in the input cross-attention
   mlp_ratio: 1.0           # MLP hidden width / d_model (official code: 1)
 decoder:
-  heads: 4                 # decoder cross-attention heads (paper: 16)
-  residual: false          # residual decoder cross-attention (paper: false; docs/trainability.md)
-  query_dim: 64            # MLP_bev width = BEV feature channels (paper: 256)
+  heads: 4                 # decoder cross-attention heads (official code: 16)
+  # residual: residual decoder cross-attention, set by trainability (paper: false)
+  query_dim: 64            # MLP_bev width = BEV feature channels (official code: 256; paper: 128)
   query_downsample: 2      # queries on a grid q times coarser, upsampled before the BEV CNN (paper: 1)
   bev_cnn_width: 16        # BEV CNN stem width (paper/LSS: 64)
 azimuth_bias:
-  kappa: 16.0              # 0 = off (paper); see docs/trainability.md
+  # kappa: strength of the azimuth attention bias, set by trainability (0 = off, as the paper)
   learned: false           # learn kappa
   fade_steps: 0            # >0: scale the bias from 1 to 0 over this many steps
 encoder_pretraining: null  # trainability=pretrained_encoder: load the encoder src/pretrain_encoder.py cached for these settings

@@ -147,13 +147,6 @@ def test_trainability_variants_set_exactly_their_keys(variant):
     assert (cfg.latents.init_std, cfg.decoder.residual, cfg.azimuth_bias.kappa) == expected
 
 
-def test_the_cpu_default_is_the_azimuth_std_variant():
-    # The README documents the default as `trainability=azimuth_std` (measured choice).
-    default, variant = compose([]), compose(["trainability=azimuth_std"])
-    for key in ("latents", "decoder", "azimuth_bias"):
-        assert default[key] == variant[key], key
-
-
 @pytest.mark.slow  # subprocess CLI run
 def test_wandb_logger_offline_run_finishes(tmp_path):
     proc = run_cli(["experiment=tiny", "logger=wandb", "hydra.run.dir=wb"], tmp_path, wandb_mode="offline")
