@@ -169,7 +169,8 @@ def build_logger(cfg: DictConfig, output_dir: Path, choices: dict):
         mode = cfg.logger.mode
         if mode not in ("offline", "online", "disabled"):
             raise ValueError(f"logger.mode must be offline, online or disabled, got {mode!r}")
-        kwargs.update(name=run_name(cfg, choices), group=cfg.sweep_name or None, tags=run_tags(cfg, choices))
+        kwargs.update(name=run_name(cfg, choices), group=cfg.sweep_name or None, tags=run_tags(cfg, choices),
+                      **wandb_run_id(output_dir))
     logger = instantiate(cfg.logger, **kwargs)
     if wandb:
         logger.experiment.config.update(
@@ -181,6 +182,30 @@ def build_logger(cfg: DictConfig, output_dir: Path, choices: dict):
         for prefix in LOGGED_PREFIXES:
             logger.experiment.define_metric(f"{prefix}*", step_metric="trainer/global_step")
     return logger
+
+
+WANDB_ID_FILE = "wandb_run_id"
+
+
+def wandb_run_id(output_dir: Path) -> dict:
+    """WandbLogger's id (and resume) of the run in output_dir: the id kept in <run dir>/wandb_run_id.
+
+    A continued run finds the file and continues the same W&B run (resume="allow"), so its
+    curves are not split in two; a new run (a re-run sets the old file aside with its checkpoints,
+    lara.training.resume) gets a new id, written there by global rank zero.
+    """
+    from lightning.pytorch.utilities import rank_zero_only
+
+    path = output_dir / WANDB_ID_FILE
+    if path.is_file():
+        return {"id": path.read_text().strip(), "resume": "allow"}
+    import wandb
+
+    run_id = wandb.util.generate_id()
+    if rank_zero_only.rank == 0:
+        output_dir.mkdir(parents=True, exist_ok=True)
+        path.write_text(run_id + "\n")
+    return {"id": run_id}
 
 
 def trainer_kwargs(cfg: DictConfig) -> dict:

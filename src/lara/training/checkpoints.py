@@ -9,12 +9,19 @@ lara_history) are all plain types (tests/test_checkpoints.py).
 
 from __future__ import annotations
 
+import logging
 import pickle
+import random
 import re
 from pathlib import Path
 
+import lightning as L
+import numpy as np
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.utilities.exceptions import SIGTERMException
+
+log = logging.getLogger(__name__)
 
 
 def checkpoint_callbacks(ckpt_dir: Path) -> tuple[ModelCheckpoint, ModelCheckpoint]:
@@ -54,3 +61,95 @@ def load_checkpoint(path) -> tuple[Path, dict]:
 def check_checkpoint(path) -> Path:
     """The checkpoint's path, once it has been opened and found to be a Lightning checkpoint."""
     return load_checkpoint(path)[0]
+
+
+class ResumeState(L.Callback):
+    """What a continued run needs besides Lightning's own state, and one Lightning fix.
+
+    - The random number generators (torch, CUDA, numpy, Python) are saved with every checkpoint
+      and restored before fit draws the next epoch's shuffle, so a run continued from an epoch-end
+      checkpoint sees the same data order and dropout as the uninterrupted run.
+    - Lightning 2.6 counts the epoch of an epoch-end checkpoint twice when it restores it with
+      max_steps set (FitLoop.restarting is forced on for "iteration-based training", the restart
+      stage is RESTARTED_ON_EPOCH_END and FitLoop.on_advance_end runs once more for the restored
+      epoch, incrementing epoch_progress.processed a second time): max_epochs is then reached one
+      epoch early. Taking that increment back before the loop runs makes the continued run stop
+      where the uninterrupted one does (tests/test_resume.py, both stopping rules).
+    """
+
+    def state_dict(self) -> dict:
+        np_state = np.random.get_state()
+        state = {
+            "torch": torch.get_rng_state(),
+            "numpy": {"keys": torch.from_numpy(np_state[1].astype(np.int64)), "pos": int(np_state[2]),
+                      "has_gauss": int(np_state[3]), "gauss": float(np_state[4])},
+            "python": [random.getstate()[0], list(random.getstate()[1]), random.getstate()[2]],
+        }
+        if torch.cuda.is_available() and torch.cuda.is_initialized():
+            state["cuda"] = torch.cuda.get_rng_state_all()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        torch.set_rng_state(state["torch"])
+        n = state["numpy"]
+        np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["gauss"]))
+        version, internal, gauss = state["python"]
+        random.setstate((version, tuple(internal), gauss))
+        if "cuda" in state and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(state["cuda"])
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        loop = trainer.fit_loop
+        if loop.restarted_on_epoch_end:
+            loop.epoch_progress.total.processed -= 1
+            loop.epoch_progress.current.processed -= 1
+        if trainer.ckpt_path:
+            log.warning("continuing from step %d (epoch %d) of %s", trainer.global_step, trainer.current_epoch,
+                        trainer.ckpt_path)
+
+
+class CheckpointOnSigterm(L.Callback):
+    """SIGTERM (scancel, a cluster's preemption, kill) ends fit after the current batch with a
+    checkpoint: Lightning's handler only sets trainer.received_sigterm and stops at the epoch's
+    end, which can be long after the cluster's kill. last.ckpt is rewritten with the state after
+    that batch; train() records status interrupted and exits non-zero.
+    """
+
+    def __init__(self, last_path: Path):
+        self.last_path = Path(last_path)
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        if trainer.received_sigterm:
+            trainer.save_checkpoint(self.last_path)
+            log.warning("SIGTERM: saved %s at step %d; stopping", self.last_path, trainer.global_step)
+            raise SIGTERMException(143)
+
+
+class KeepCsvRows(L.Callback):
+    """A continued run keeps the rows its run dir's metrics.csv had before the checkpoint's step.
+
+    Lightning's CSV writer deletes metrics.csv when it starts in a dir that is not empty; the
+    rows read before fit are given back to it, those at or after the continued step dropped
+    (the continued run logs them again), so the file holds one row per logged step.
+    """
+
+    def __init__(self, rows: list[dict]):
+        self.rows = rows
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        from lightning.pytorch.loggers import CSVLogger
+
+        kept = [r for r in self.rows if r.get("step") not in (None, "") and int(float(r["step"])) < trainer.global_step]
+        for logger in trainer.loggers:
+            if isinstance(logger, CSVLogger):
+                logger.experiment.metrics[:0] = kept  # written with the next rows, under one header
+
+
+def csv_rows(path: Path) -> list[dict]:
+    """The rows of a metrics.csv (none when there is no file)."""
+    import csv
+
+    if not Path(path).is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))

@@ -14,7 +14,8 @@ from omegaconf import DictConfig, OmegaConf
 from lara.data.datamodule import BevDataModule
 from lara.training.build import build_datamodule, build_logger, build_module, trainer_kwargs
 from lara.training.callbacks import logging_callbacks
-from lara.training.checkpoints import checkpoint_callbacks
+from lara.training.checkpoints import (CheckpointOnSigterm, KeepCsvRows, ResumeState, checkpoint_callbacks,
+                                       csv_rows)
 from lara.training.module import BevSegmentationModule
 from lara.training.record import RunRecord, clean_metrics
 from lara.training.total_batch import log_total_batch
@@ -42,8 +43,11 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm:
     record.num_params = sum(p.numel() for p in module.model.parameters())
 
     ckpt_dir = output_dir / "checkpoints"
+    last_path = ckpt_dir / "last.ckpt"
     checkpoint, latest = checkpoint_callbacks(ckpt_dir)
-    callbacks = [checkpoint, latest, *logging_callbacks(cfg)]
+    callbacks = [checkpoint, latest, ResumeState(), CheckpointOnSigterm(last_path), *logging_callbacks(cfg)]
+    if ckpt_path is not None:  # read before the CSV logger starts (it deletes the file)
+        callbacks.append(KeepCsvRows(csv_rows(output_dir / "metrics.csv")))
     logger = build_logger(cfg, output_dir, choices)
     kwargs = trainer_kwargs(cfg)
     if cfg.max_minutes:
@@ -56,7 +60,6 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm:
     fit_time = time.time() - fit_start
     if _stopped_by_the_clock(trainer):
         record.stopped_by = "max_minutes"
-    last_path = ckpt_dir / "last.ckpt"
     if not trainer.fast_dev_run:
         trainer.save_checkpoint(last_path)  # the end state, also when max_minutes stopped fit mid-epoch
     # A time budget can stop mid-epoch: validate the final weights so "final" is the end state.

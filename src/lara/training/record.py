@@ -6,7 +6,8 @@ of older versions (missing keys are None) and keeps keys it does not know, so a 
 by a newer version survives a read-and-write by this one.
 
 Status of a run: running (started, or killed before it ended), ok (trained its full schedule),
-capped (stopped early by `max_minutes`), failed (with the error).
+capped (stopped early by `max_minutes`), interrupted (stopped by SIGTERM, Ctrl-C or the cluster,
+with a checkpoint to continue from), failed (with the error).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from lara.atomic import write_json
 
-STATUSES = ("running", "ok", "capped", "failed")
+STATUSES = ("running", "ok", "capped", "interrupted", "failed")
 # Statuses of a run that trained to its end (capped: to its time limit) and has results.
 FINISHED = ("ok", "capped")
 
@@ -58,6 +59,11 @@ def result_config(cfg: DictConfig) -> dict:
         node = OmegaConf.select(cfg, parent) if parent else cfg
         if isinstance(node, DictConfig) and leaf in node:
             node.pop(leaf)
+    return flat_config(OmegaConf.to_container(cfg, resolve=True))
+
+
+def flat_config(container: dict) -> dict:
+    """A resolved config (plain containers) as flat dotted keys, as metrics.json holds it."""
     flat = {}
 
     def walk(prefix: str, value) -> None:
@@ -67,8 +73,8 @@ def result_config(cfg: DictConfig) -> dict:
         else:
             flat[prefix] = value
 
-    walk("", OmegaConf.to_container(cfg, resolve=True))
-    return json.loads(json.dumps(flat, default=str))  # as metrics.json will hold it
+    walk("", container)
+    return json.loads(json.dumps(flat, default=str))
 
 
 def config_changes(recorded: dict, current: dict) -> list[str]:
@@ -137,6 +143,7 @@ class RunRecord:
     checkpoint_last: str | None = None
     stopped_by: str | None = None  # "max_minutes" when the wall-clock cap ended training (status capped)
     previous_run: str | None = None  # where this dir's previous run was set aside (existing_run=rerun)
+    continued_from: dict | None = None  # {"checkpoint": path, "step": n}: this run continued an earlier one
     total_batch: int | None = None  # per device x devices x nodes x accumulation, set when the Trainer exists
     recipe_differences: dict | None = None  # experiment=paper_*: keys the user changed from its recipe (None otherwise)
     extra: dict = field(default_factory=dict)  # keys this version does not know, kept as read

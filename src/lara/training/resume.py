@@ -4,12 +4,21 @@
 carries the decision out, after train() has checked the config and built the model, so a run
 that fails its checks has moved or rewritten nothing.
 
+An interrupted run (status running: killed, e.g. SIGKILL or a node failure; or interrupted:
+SIGTERM, Ctrl-C, a cluster's requeue) with a checkpoints/last.ckpt continues from it when its
+command is run again: a single run given its dir (hydra.run.dir=...) and a sweep point alike,
+unless existing_run=rerun / overwrite (or resume_finished=false for a sweep) asks for a fresh
+start. It continues only from a readable last.ckpt written with the same result config;
+otherwise the run is refused, naming the file and the keys that differ. `ckpt_path=last`
+continues the dir's last.ckpt whatever the dir's status, or fails naming where it looked.
+
 A single run into a dir that holds a finished run (status ok or capped) does what
 `existing_run` says: refuse (the default), continue (resume it from its last.ckpt), rerun
 (train again; the old files are kept as generation N: checkpoints.previous-N/,
-metrics.previous-N.json, ...) or overwrite (delete them). A sweep point (multirun) follows
-`resume_finished`: a finished point with the same result config is skipped, any other runs
-again with the old files kept the same way. Nothing is deleted but by existing_run=overwrite.
+metrics.previous-N.json, wandb.previous-N/, ...) or overwrite (delete them). A sweep point
+(multirun) follows `resume_finished`: a finished point with the same result config is skipped,
+any other runs again with the old files kept the same way. Nothing is deleted but by
+existing_run=overwrite.
 """
 
 from __future__ import annotations
@@ -21,17 +30,45 @@ from pathlib import Path
 
 from lightning.pytorch.utilities import rank_zero_only
 
-from lara.training.record import RunRecord, config_changes
+from lara.training.checkpoints import load_checkpoint
+from lara.training.record import RunRecord, config_changes, flat_config
 
 log = logging.getLogger(__name__)
 
 EXISTING_RUN = ("refuse", "continue", "rerun", "overwrite")
 # What a run leaves in its dir, other than .hydra/ and train.log (which Hydra owns and appends to).
-RUN_FILES = ("checkpoints", "metrics.json", "metrics.csv", "hparams.yaml")
+# wandb/ (offline runs) and wandb_run_id go with the checkpoints, so `wandb sync <dir>/wandb/offline-run-*`
+# never uploads a set-aside attempt.
+RUN_FILES = ("checkpoints", "metrics.json", "metrics.csv", "hparams.yaml", "wandb", "wandb_run_id")
+# Statuses of a run that stopped before its end and may continue from its last.ckpt.
+INTERRUPTED = ("running", "interrupted")
+# Keys a continued run may change on purpose (existing_run=continue, ckpt_path=last: train longer).
+SCHEDULE_KEYS = ("trainer.max_steps", "trainer.max_epochs")
+# Keys that are not part of the result config compared before continuing.
+NOT_COMPARED = ("ckpt_path",)
 
 
 class ExistingRunError(RuntimeError):
     """The run dir holds a finished run and the config does not say what to do with it."""
+
+
+@dataclass(frozen=True)
+class LastCheckpoint:
+    """The run dir's checkpoints/last.ckpt: its step and flat config, or why it cannot be read."""
+
+    path: Path
+    step: int | None = None
+    config: dict | None = None  # flat_config() of the checkpoint's lara_config
+    error: str | None = None  # unreadable (truncated, not a checkpoint): the reason
+
+    @classmethod
+    def read(cls, path: Path) -> LastCheckpoint:
+        try:
+            _, ckpt = load_checkpoint(path)
+        except ValueError as e:
+            return cls(path, error=str(e))
+        config = ckpt.get("lara_config")
+        return cls(path, int(ckpt.get("global_step", 0)), flat_config(config) if isinstance(config, dict) else None)
 
 
 @dataclass(frozen=True)
@@ -40,6 +77,7 @@ class RunDirState:
 
     record: RunRecord | None  # its metrics.json, if readable
     files: tuple[str, ...]  # the RUN_FILES present (checkpoints/ only when not empty)
+    last: LastCheckpoint | None = None  # checkpoints/last.ckpt, when there is one
 
     @classmethod
     def read(cls, output_dir: Path) -> RunDirState:
@@ -48,7 +86,14 @@ class RunDirState:
             p = output_dir / name
             if p.is_file() or (p.is_dir() and any(p.iterdir())):
                 present.append(name)
-        return cls(RunRecord.read_if_any(output_dir / "metrics.json"), tuple(present))
+        last = output_dir / "checkpoints" / "last.ckpt"
+        return cls(RunRecord.read_if_any(output_dir / "metrics.json"), tuple(present),
+                   LastCheckpoint.read(last) if last.is_file() else None)
+
+    @property
+    def interrupted(self) -> bool:
+        """Stopped before its end, with a last.ckpt to continue from."""
+        return self.record is not None and self.record.status in INTERRUPTED and self.last is not None
 
     @property
     def finished(self) -> bool:
@@ -60,15 +105,22 @@ class Decision:
     action: str  # run | skip (return the finished record) | refuse (raise ExistingRunError(reason))
     reason: str  # one line for the log, or the refusal
     previous: str = "leave"  # the previous run's files: leave | keep (as a numbered generation) | delete
-    resume_from: str | None = None  # a checkpoint to resume (existing_run=continue)
+    resume_from: str | None = None  # a checkpoint to continue from
     warn: bool = False  # the reason deserves a warning, not an info line
 
 
 def decide(state: RunDirState, current_config: dict, *, multirun: bool, resume_finished: bool,
            existing_run: str, ckpt_path: str | None, run_dir: Path) -> Decision:
-    """What to do with the previous run in `run_dir` (`ckpt_path`: the user resumes from that file)."""
+    """What to do with the previous run in `run_dir` (`ckpt_path`: the user resumes from that file,
+    or "last": from the dir's checkpoints/last.ckpt)."""
     prev = state.record
+    if ckpt_path == "last":
+        if state.last is None:
+            return Decision("refuse", f"ckpt_path=last: there is no {run_dir / 'checkpoints' / 'last.ckpt'} to "
+                                      "continue from; give the run's dir (hydra.run.dir=<run dir>) or a file (ckpt_path=<file>)")
+        return _continue(state, current_config, "ckpt_path=last", schedule_may_change=True)
     keep = "keep" if state.files and not ckpt_path else "leave"  # resuming keeps the dir as it is
+    fresh = "new run" if prev is None else f"previous run was {prev.status}"
     if multirun:
         if resume_finished and prev is not None and prev.status == "ok":
             if prev.config is None:  # written before metrics.json recorded the config
@@ -80,15 +132,26 @@ def decide(state: RunDirState, current_config: dict, *, multirun: bool, resume_f
             more = f"; and {len(changes) - 5} more" if len(changes) > 5 else ""
             return Decision("run", f"its finished result was made with another config ({'; '.join(changes[:5])}"
                                    f"{more}); its files are kept", previous=keep, warn=True)
-        return Decision("run", "new run" if prev is None else f"previous run was {prev.status}", previous=keep)
+        if resume_finished and state.interrupted and not ckpt_path:
+            return _continue(state, current_config, f"it was {prev.status} (resume_finished=false starts it again)")
+        return Decision("run", fresh, previous=keep)
+    if state.interrupted and not ckpt_path:
+        if existing_run in ("refuse", "continue"):
+            return _continue(state, current_config, f"it was {prev.status} (existing_run=rerun starts it again)")
+        if existing_run == "overwrite":
+            return Decision("run", "existing_run=overwrite: deleting the interrupted run's files", previous="delete",
+                            warn=True)
+        return Decision("run", "existing_run=rerun: starting again; the interrupted run's files are kept",
+                        previous="keep", warn=True)
     if not state.finished:
-        return Decision("run", "new run" if prev is None else f"previous run was {prev.status}", previous=keep)
+        return Decision("run", fresh, previous=keep)
     if existing_run == "continue":
-        last = run_dir / "checkpoints" / "last.ckpt"
-        if not ckpt_path and not last.is_file():
+        if ckpt_path:
+            return Decision("run", "continuing the finished run", resume_from=ckpt_path, warn=True)
+        if state.last is None:
             return Decision("refuse", f"existing_run=continue: {run_dir} holds a finished run but no "
                                       f"checkpoints/last.ckpt to continue from")
-        return Decision("run", "continuing the finished run", resume_from=ckpt_path or str(last), warn=True)
+        return _continue(state, current_config, "existing_run=continue", schedule_may_change=True)
     if existing_run == "rerun":
         return Decision("run", "running again; the finished run's files are kept", previous="keep", warn=True)
     if existing_run == "overwrite":
@@ -103,6 +166,27 @@ def decide(state: RunDirState, current_config: dict, *, multirun: bool, resume_f
         "existing_run=overwrite (delete its files), or choose another hydra.run.dir."))
 
 
+FRESH_START = ("existing_run=rerun starts this run again from step 0 and keeps the old files as generation N "
+               "(checkpoints.previous-N/, ...); existing_run=overwrite starts again and deletes them")
+
+
+def _continue(state: RunDirState, current_config: dict, why: str, schedule_may_change: bool = False) -> Decision:
+    """Continue from the dir's last.ckpt, if it is readable and was written with this result config."""
+    last = state.last
+    if last.error:
+        return Decision("refuse", f"cannot continue ({why}): {last.error}. {FRESH_START}")
+    if last.config is None:
+        return Decision("refuse", f"cannot continue ({why}): {last.path} holds no lara_config (not written by "
+                                  f"src/train.py), so it cannot be checked against this config. {FRESH_START}")
+    ignored = NOT_COMPARED + (SCHEDULE_KEYS if schedule_may_change else ())
+    changes = [c for c in config_changes(last.config, current_config) if c.split(":", 1)[0] not in ignored]
+    if changes:
+        return Decision("refuse", f"cannot continue ({why}): {last.path} was written with another config: "
+                                  f"{'; '.join(changes)}. Run it with the config it was made with, or: {FRESH_START}")
+    return Decision("run", f"continuing from {last.path} at step {last.step}: {why}", resume_from=str(last.path),
+                    warn=True)
+
+
 def apply(decision: Decision, state: RunDirState, output_dir: Path) -> str | None:
     """Log the decision and move or delete the previous run's files (global rank zero only touches
     the dir). Returns the name of the generation the files were kept as, if any."""
@@ -112,7 +196,7 @@ def apply(decision: Decision, state: RunDirState, output_dir: Path) -> str | Non
     if decision.action == "refuse":
         raise ExistingRunError(decision.reason)
     if decision.warn:
-        log.warning("re-running %s: %s", output_dir, decision.reason)
+        log.warning("%s %s: %s", "continuing" if decision.resume_from else "re-running", output_dir, decision.reason)
     if rank_zero_only.rank != 0 or not state.files:
         return None
     if decision.previous == "delete":

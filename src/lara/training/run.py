@@ -2,9 +2,10 @@
 
 Nothing in the run dir is moved or rewritten before the config is checked and the model built:
 a run that fails there leaves a finished run's files as they were. From then on a run never
-loses its outcome: metrics.json is written with status "running", then "ok", "capped" or
-"failed" (with the error). In a Hydra multirun a failed point returns normally so the sweep
-goes on; a single run re-raises.
+loses its outcome: metrics.json is written with status "running", then "ok", "capped",
+"interrupted" (SIGTERM, Ctrl-C, a cluster's requeue: last.ckpt holds the state to continue from)
+or "failed" (with the error). In a Hydra multirun a failed point returns normally so the sweep
+goes on; a single run re-raises, and an interrupted run always ends the process non-zero.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ def _checked(cfg: DictConfig) -> Path | None:
     validate_config(cfg)
     if cfg.existing_run not in resume.EXISTING_RUN:
         raise ValueError(f"existing_run must be one of {list(resume.EXISTING_RUN)}, got {cfg.existing_run!r}")
-    return check_checkpoint(cfg.ckpt_path) if cfg.ckpt_path else None
+    return check_checkpoint(cfg.ckpt_path) if cfg.ckpt_path and cfg.ckpt_path != "last" else None
 
 
 def train(cfg: DictConfig) -> RunRecord:
@@ -66,6 +67,9 @@ def train(cfg: DictConfig) -> RunRecord:
         config=config,
         recipe_differences=recipe_differences(cfg, choices.get("experiment")),  # None: not a paper experiment
         output_dir=str(output_dir.resolve()),
+        continued_from=None if ckpt_path is None else {
+            "checkpoint": str(ckpt_path),
+            "step": state.last.step if state.last is not None and Path(ckpt_path) == state.last.path else None},
     )
     start = time.time()
     try:
@@ -102,14 +106,22 @@ def capped_note(record: RunRecord, cfg: DictConfig) -> str:
 
 def _failed(record: RunRecord, e: BaseException, start: float, metrics_path: Path, multirun: bool,
             write: bool) -> RunRecord:
-    """Record a failure (when `write`); a sweep point returns it so the sweep goes on, a single run re-raises."""
-    record.status = "failed"
+    """Record a failure (when `write`); a sweep point returns it so the sweep goes on, a single run re-raises.
+
+    SIGTERM (Lightning's SIGTERMException), Ctrl-C and a cluster's requeue (SystemExit) are recorded
+    as interrupted and always end the process, with a non-zero exit code.
+    """
+    interrupted = isinstance(e, (SystemExit, KeyboardInterrupt))
+    record.status = "interrupted" if interrupted else "failed"
     record.error = f"{type(e).__name__}: {e}\n{traceback.format_exc()}"
     record.wall_time_s = time.time() - start
     if write:
         metrics_path.parent.mkdir(parents=True, exist_ok=True)
         record.write(metrics_path)
-        log.error("run failed: %s (recorded in %s)", e, metrics_path)
+        log.error("run %s: %s (recorded in %s)", record.status, repr(e), metrics_path)
+    if interrupted:
+        code = getattr(e, "code", None)
+        raise SystemExit(code if isinstance(code, int) and code != 0 else 1) from e
     if multirun and isinstance(e, Exception):
         return record
     raise e
