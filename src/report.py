@@ -1,4 +1,5 @@
-"""Sweep report: `python src/report.py multirun/<sweep>` -> report.md, report.csv, report.png.
+"""Sweep report: `python src/report.py multirun/<sweep> [--docs docs/results]` -> report.md, report.csv,
+report.png (and the sweep's page in docs/results/).
 
 Reads only the runs' metrics.json files (see lara.analysis.report).
 """
@@ -16,10 +17,14 @@ def main(argv=None) -> None:
                         help="section.name in metrics.json, e.g. best.val/iou, final.val/iou, test.test/iou")
     parser.add_argument("--include-capped", action="store_true",
                         help="count runs stopped by max_minutes (status capped) in the means (default: left out)")
+    parser.add_argument("--docs", default=None, metavar="DIR",
+                        help="also write DIR/<sweep>.md: the report with its command, commit, date and machine "
+                             "(e.g. --docs docs/results)")
     args = parser.parse_args(argv)
-    result = write_report(args.multirun_dir, args.out, metric=args.metric, include_capped=args.include_capped)
+    result = write_report(args.multirun_dir, args.out, metric=args.metric, include_capped=args.include_capped,
+                          docs_dir=args.docs)
     print(result["markdown"].read_text())
-    for kind in ("markdown", "csv", "plot", "curves"):
+    for kind in ("markdown", "csv", "plot", "curves", "docs_page"):
         if result[kind] is not None:  # curves need logger=csv runs
             print(f"{kind}: {result[kind]}")
 

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -183,3 +184,27 @@ def test_capped_runs_stay_out_of_the_means_unless_asked(tmp_path):
     included = {r.label: r for r in summarise(runs, include_capped=True).rows}
     assert included["rays"].values == [30.0, 10.0] and included["rays"].steps == [2500, 1535]
     assert "are in the means above" in to_markdown(summarise(runs, include_capped=True))
+
+
+def test_docs_page_says_how_and_where_the_table_was_made(embedding_sweep, tmp_path):
+    import datetime as dt
+
+    from lara.analysis.docs_page import write_docs_page
+    from lara.analysis.runs import load_runs
+
+    for run in embedding_sweep.rglob("metrics.json"):  # every point ran with logger=csv and took 2 min
+        data = json.loads(run.read_text())
+        data["overrides"] = [*data["overrides"], "logger=csv"]
+        data["wall_time_s"] = 120.0
+        run.write_text(json.dumps(data))
+    result = write_report(embedding_sweep, tmp_path / "out", docs_dir=tmp_path / "docs")
+    page = result["docs_page"]
+    assert page == tmp_path / "docs" / "input_embeddings.md"
+    text = page.read_text()
+    assert "- Command: `python src/train.py -m sweep=input_embeddings logger=csv`" in text
+    assert "- Wall time: 8 min in all (4 runs, 2.0-2.0 min each)" in text
+    assert re.search(r"- Commit: `[0-9a-f]{40}", text) and "- Machine: " in text and " cores" in text
+    assert text.endswith((tmp_path / "out" / "report.md").read_text())  # the report itself, unchanged
+    dated = write_docs_page(tmp_path / "d2", "x", load_runs(embedding_sweep), "", embedding_sweep,
+                            today=dt.date(2026, 12, 15))
+    assert "- Date: 2026-12-15" in dated.read_text()

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lara.analysis.curves import plot_curves, step_matched
+from lara.analysis.docs_page import write_docs_page
 from lara.analysis.paper import PAPER_FINDINGS, PAPER_IOU
 from lara.analysis.runs import (
     Run,
@@ -317,8 +318,9 @@ def plot(summary: Summary, path: str | Path) -> Path:
 
 
 def write_report(root: str | Path, out_dir: str | Path | None = None, metric: str = DEFAULT_METRIC,
-                 include_capped: bool = False) -> dict:
-    """Table and Mermaid chart (report.md), table (report.csv) and plot (report.png) of a sweep."""
+                 include_capped: bool = False, docs_dir: str | Path | None = None) -> dict:
+    """Table and Mermaid chart (report.md), table (report.csv) and plot (report.png) of a sweep;
+    with `docs_dir`, also its page docs_dir/<sweep>.md (lara.analysis.docs_page)."""
     root = Path(root)
     runs = load_runs(root)
     summary = summarise(runs, metric=metric, name=sweep_name(runs, root), include_capped=include_capped)
@@ -333,10 +335,12 @@ def write_report(root: str | Path, out_dir: str | Path | None = None, metric: st
         if matched is not None:
             text += "\n" + step_matched_markdown(summary, *matched)
     markdown.write_text(text)
+    page = None if docs_dir is None else write_docs_page(docs_dir, summary.name, runs, text, root)
 
     return {
         "summary": summary,
         "markdown": markdown,
+        "docs_page": page,
         "csv": write_csv(summary, out / "report.csv"),
         "plot": plot(summary, out / "report.png"),
         "curves": plot_curves(root, out / "curves.png"),
