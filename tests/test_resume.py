@@ -16,6 +16,7 @@ import torch
 from torch.utils.data import DataLoader, TensorDataset
 
 from helpers import REPO
+from lara.data.datamodule import BevDataModule, EpochShuffle
 from lara.training.checkpoints import ResumeState, checkpoint_callbacks
 from lara.training.record import RunRecord
 from lara.training.resume import LastCheckpoint, RunDirState, decide
@@ -131,7 +132,45 @@ def test_a_run_continued_from_an_epoch_end_checkpoint_stops_where_the_uninterrup
     assert torch.load(last, weights_only=True)["global_step"] == die_at
     continued, module = toy_fit(tmp_path / "cont", max_epochs, max_steps, ckpt_path=last)
     assert (continued.global_step, continued.current_epoch) == (whole.global_step, whole.current_epoch)
+    # the loggers' step (Lightning replays the restored epoch's end, counting its last batch again)
+    assert continued.fit_loop.epoch_loop._batches_that_stepped == whole.fit_loop.epoch_loop._batches_that_stepped
     assert module.val_steps == [s for s in whole_module.val_steps if s > die_at]
+
+
+# ---------------------------------------------------------------- the training order
+
+
+class Numbers(BevDataModule):
+    def make_dataset(self, split):
+        return TensorDataset(torch.arange(20))
+
+
+def numbers(shuffle_seed):
+    return Numbers(grid={"x_min": -10, "x_max": 10, "y_min": -10, "y_max": 10, "resolution": 1.0}, batch_size=2,
+                   shuffle_seed=shuffle_seed)
+
+
+def test_an_epochs_training_order_depends_only_on_the_seed_and_the_epoch():
+    def order(sampler, epoch):
+        sampler.set_epoch(epoch)
+        torch.rand(3)  # other draws of the global RNG change nothing
+        return list(sampler)
+
+    data = range(20)
+    a, b = EpochShuffle(data, seed=0), EpochShuffle(data, seed=0)
+    in_order = {e: order(a, e) for e in (0, 1, 2)}
+    assert {e: order(b, e) for e in (2, 0, 1)} == in_order  # whatever came before (a continued run)
+    assert in_order[0] != in_order[1] and sorted(in_order[1]) == list(data)
+    assert order(EpochShuffle(data, seed=1), 0) not in (in_order[0], in_order[1])  # not seed + epoch
+
+
+def test_making_the_training_iterator_draws_nothing_from_the_global_rng():
+    loader = numbers(shuffle_seed=5).train_dataloader()
+    assert isinstance(loader.sampler, EpochShuffle) and loader.sampler.seed == 5
+    state = torch.get_rng_state()
+    first = [int(i) for batch in loader for i in batch[0]]
+    assert torch.equal(torch.get_rng_state(), state)
+    assert [int(i) for batch in numbers(shuffle_seed=5).train_dataloader() for i in batch[0]] == first
 
 
 # ---------------------------------------------------------------- real processes
@@ -169,8 +208,6 @@ TINY = ["experiment=tiny", "logger=csv", "trainer.max_epochs=4", "trainer.max_st
 
 
 @pytest.mark.slow  # three CLI runs, ~35 s
-@pytest.mark.xfail(strict=True, reason="open: after the continue, val/iou differs from the 2nd validation on "
-                   "(0.0637 vs 0.0644 at step 8) and the logger step is one ahead (docs/resume.md, Open)")
 def test_a_run_killed_after_its_first_checkpoint_and_continued_ends_as_the_uninterrupted_one(tmp_path):
     whole = start([*TINY, "hydra.run.dir=whole"], tmp_path)
     assert whole.wait(timeout=300) == 0, whole.stdout.read()[-3000:]

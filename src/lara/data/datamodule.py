@@ -5,7 +5,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import lightning as L
-from torch.utils.data import DataLoader, Dataset
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, RandomSampler
 
 from lara.data.batch import NUSCENES_CAMERAS, check_tasks
 from lara.geometry import BevGrid
@@ -15,11 +17,33 @@ STAGE_SPLITS = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)
 ALL_SPLITS = ("train", "val", "test")
 
 
+class EpochShuffle(RandomSampler):
+    """The training shuffle: epoch e's order depends only on (seed, e), not on torch's global RNG.
+
+    Lightning calls set_epoch(e) before every epoch (as it does for its DistributedSampler). A
+    RandomSampler without a generator seeds itself from the global RNG when it is iterated, so the
+    order would depend on every earlier draw, and a run continued from a checkpoint (Lightning 2.6
+    makes one more train iterator on restore) would see other orders than the uninterrupted run.
+    Under DDP Lightning replaces this sampler by its DistributedSampler(seed=the run's seed),
+    which also shuffles by (seed, epoch).
+    """
+
+    def __init__(self, data_source, seed: int):
+        super().__init__(data_source, generator=torch.Generator())
+        self.seed = int(seed)
+        self.set_epoch(0)
+
+    def set_epoch(self, epoch: int) -> None:
+        # SeedSequence mixes the pair: (seed 1, epoch 0) and (seed 0, epoch 1) get unrelated orders
+        self.generator.manual_seed(int(np.random.SeedSequence([self.seed, int(epoch)]).generate_state(1, np.uint64)[0]))
+
+
 class BevDataModule(L.LightningDataModule):
     """Train / val / test loaders over datasets that follow the batch contract (DESIGN.md).
 
     Subclasses implement `make_dataset(split)` for split in {"train", "val", "test"} and may
     override `prepare_data()` (runs once, on rank zero: rendering or label caches).
+    `shuffle_seed` (the run's seed) fixes the training order of every epoch (EpochShuffle).
     """
 
     def __init__(
@@ -34,6 +58,7 @@ class BevDataModule(L.LightningDataModule):
         num_workers: int = 0,
         pin_memory: bool = False,
         total_batch: int | None = None,
+        shuffle_seed: int = 0,
     ):
         super().__init__()
         self.grid = BevGrid.from_config(grid)
@@ -52,6 +77,7 @@ class BevDataModule(L.LightningDataModule):
         self.val_batch_size = int(val_batch_size or batch_size)
         self.num_workers = int(num_workers)
         self.pin_memory = bool(pin_memory)
+        self.shuffle_seed = int(shuffle_seed)
         self.datasets: dict[str, Dataset] = {}
         self._wrap: Callable[[Dataset], Dataset] | None = None
 
@@ -87,10 +113,14 @@ class BevDataModule(L.LightningDataModule):
             self.dataset(split)
 
     def _loader(self, split: str, shuffle: bool, batch_size: int) -> DataLoader:
+        dataset = self.dataset(split)
         return DataLoader(
-            self.dataset(split),
+            dataset,
             batch_size=batch_size,
-            shuffle=shuffle,
+            sampler=EpochShuffle(dataset, self.shuffle_seed) if shuffle else None,
+            # the workers' base seed is drawn from this generator when an iterator is made, not from
+            # the global RNG: making a loader's iterator leaves the model's random draws (drop path) alone
+            generator=torch.Generator().manual_seed(self.shuffle_seed),
             num_workers=self.num_workers,
             pin_memory=self.pin_memory,
             persistent_workers=self.num_workers > 0,

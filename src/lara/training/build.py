@@ -26,7 +26,9 @@ MODEL_CONF = Path(__file__).resolve().parents[3] / "conf" / "model" / "lara.yaml
 
 
 def build_datamodule(cfg: DictConfig) -> BevDataModule:
-    dm = instantiate(cfg.data, _convert_="all")
+    # the run's seed fixes every epoch's training order (EpochShuffle), as it does under DDP
+    # (Lightning's DistributedSampler is seeded by seed_everything's seed)
+    dm = instantiate(cfg.data, _convert_="all", shuffle_seed=int(cfg.seed))
     if not isinstance(dm, BevDataModule):
         raise TypeError(f"data._target_ must build a lara.data.datamodule.BevDataModule, got {type(dm).__name__}")
     return dm

@@ -77,7 +77,9 @@ class ResumeState(L.Callback):
       stage is RESTARTED_ON_EPOCH_END and FitLoop.on_advance_end runs once more for the restored
       epoch, incrementing epoch_progress.processed a second time): max_epochs is then reached one
       epoch early. Taking that increment back before the loop runs makes the continued run stop
-      where the uninterrupted one does (tests/test_resume.py, both stopping rules).
+      where the uninterrupted one does (tests/test_resume.py, both stopping rules). The same replay
+      of the epoch's end runs TrainingEpochLoop.on_advance_end once more, incrementing
+      `_batches_that_stepped` (the loggers' step) a second time; that is taken back too.
     """
 
     def state_dict(self) -> dict:
@@ -106,6 +108,7 @@ class ResumeState(L.Callback):
         if loop.restarted_on_epoch_end:
             loop.epoch_progress.total.processed -= 1
             loop.epoch_progress.current.processed -= 1
+            loop.epoch_loop._batches_that_stepped -= 1
         if trainer.ckpt_path:
             log.warning("continuing from step %d (epoch %d) of %s", trainer.global_step, trainer.current_epoch,
                         trainer.ckpt_path)

@@ -33,6 +33,7 @@ class SimScenesDataModule(BevDataModule):
         num_workers: int = 0,
         pin_memory: bool = False,
         total_batch: int | None = None,
+        shuffle_seed: int = 0,
         cache_dir=None,
         render_processes: int | None = None,
         min_visibility: int = 1,
@@ -45,7 +46,7 @@ class SimScenesDataModule(BevDataModule):
         names = tuple(s.name for s in rig_specs(rig, None if cameras is None else list(cameras)))
         super().__init__(grid=grid, tasks=tasks, image_size=image_size, cameras=names, batch_size=batch_size,
                          val_batch_size=val_batch_size, num_workers=num_workers, pin_memory=pin_memory,
-                         total_batch=total_batch)
+                         total_batch=total_batch, shuffle_seed=shuffle_seed)
         self.sizes = {"train": num_train, "val": num_val, "test": num_test}
         self.options = dict(
             seed=seed, image_size=self.image_size, grid=self.grid, tasks=self.tasks, rig=rig, cameras=names,
