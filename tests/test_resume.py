@@ -17,7 +17,7 @@ from torch.utils.data import DataLoader, TensorDataset
 
 from helpers import REPO
 from lara.data.datamodule import BevDataModule, EpochShuffle
-from lara.training.checkpoints import ResumeState, checkpoint_callbacks
+from lara.training.checkpoints import CheckpointOnSigterm, ResumeState, checkpoint_callbacks
 from lara.training.record import RunRecord
 from lara.training.resume import LastCheckpoint, RunDirState, decide
 
@@ -135,6 +135,56 @@ def test_a_run_continued_from_an_epoch_end_checkpoint_stops_where_the_uninterrup
     # the loggers' step (Lightning replays the restored epoch's end, counting its last batch again)
     assert continued.fit_loop.epoch_loop._batches_that_stepped == whole.fit_loop.epoch_loop._batches_that_stepped
     assert module.val_steps == [s for s in whole_module.val_steps if s > die_at]
+
+
+# ---------------------------------------------------------------- SLURM: submitit's signal
+
+
+class Signal(L.Callback):
+    def __init__(self, step, signum):
+        self.step, self.signum = step, signum
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        if trainer.global_step == self.step:
+            os.kill(os.getpid(), self.signum)  # as SLURM does signal_delay_s before the time limit
+
+
+def test_submitits_signal_writes_last_ckpt_after_the_batch_then_submitit_requeues_the_point(tmp_path, monkeypatch):
+    """The real submitit job-side handlers (SlurmJobEnvironment._handle_signals) and the Hydra launcher's
+    checkpoint(); only `scontrol requeue` is replaced."""
+    from hydra_plugins.hydra_submitit_launcher.submitit_launcher import SlurmLauncher
+    from submitit.core.utils import DelayedSubmission, JobPaths
+    from submitit.slurm.slurm import SlurmJobEnvironment
+
+    job = tmp_path / "job"
+    job.mkdir()
+    for key, value in {"SUBMITIT_FOLDER": str(job), "SLURM_JOB_ID": "7", "SLURM_PROCID": "0"}.items():
+        monkeypatch.setenv(key, value)
+    last = tmp_path / "last.ckpt"
+    requeued = []
+    monkeypatch.setattr(SlurmJobEnvironment, "_requeue", lambda self, countdown: requeued.append(
+        (countdown, torch.load(last, weights_only=True)["global_step"])))
+    point = DelayedSubmission(SlurmLauncher(), ["latents.N=64"], "hydra.sweep.dir", 0, "job_id_for_0", {})
+    point.set_timeout(720, 3)  # hydra.launcher.timeout_min, max_num_timeout
+    usr = SlurmJobEnvironment._usr_sig()
+    saved = {s: signal.getsignal(s) for s in (usr, signal.SIGTERM, signal.SIGCONT)}
+    try:
+        SlurmJobEnvironment()._handle_signals(JobPaths(job, job_id="7"), point)
+        trainer = L.Trainer(max_epochs=4, max_steps=40, logger=False, enable_progress_bar=False,
+                            enable_model_summary=False, num_sanity_val_steps=0,
+                            callbacks=[CheckpointOnSigterm(last), Signal(13, usr)])
+        with pytest.raises(SystemExit) as stop:
+            trainer.fit(Toy())
+        assert signal.getsignal(usr).__func__.__name__ == "checkpoint_and_try_requeue"  # given back
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+    assert stop.value.code == -1  # submitit's exit after the requeue; train() records status interrupted
+    # signalled during the batch of step 13: last.ckpt holds step 14, written before the requeue;
+    # a preemption (not a time-out) leaves the countdown of time-outs at 3
+    assert requeued == [(3, 14)]
+    resubmitted = DelayedSubmission.load(JobPaths(job, job_id="7").submitted_pickle)  # what the requeued job runs
+    assert isinstance(resubmitted.function, SlurmLauncher) and resubmitted.args[0] == ["latents.N=64"]
 
 
 # ---------------------------------------------------------------- the training order

@@ -93,11 +93,12 @@ def test_slurm_launcher_writes_one_ddp_job_per_point(tmp_path, monkeypatch):
     import submitit
     from submitit.slurm.slurm import SlurmExecutor
 
-    scripts = []
+    scripts, requeues = [], []
 
     class DryRunExecutor(submitit.AutoExecutor):
         def map_array(self, fn, *iterables):
             n = len(iterables[0])
+            requeues.append(self._executor.max_num_timeout)
             scripts.append((n, self._executor._make_submission_file_text(self._executor._submitit_command_str, "0")))
 
             class Done:
@@ -123,6 +124,12 @@ def test_slurm_launcher_writes_one_ddp_job_per_point(tmp_path, monkeypatch):
                  "#SBATCH --partition=gpu", "#SBATCH --time=600", f"#SBATCH --output={tmp_path}/.submitit/"):
         assert line in script, f"{line!r} not in the sbatch script:\n{script}"
     assert "srun" in script and "submitit.core._submit" in script
+    # requeue: USR2 signal_delay_s before the limit (the run checkpoints on it), time-outs requeued
+    # up to max_num_timeout times, a job SLURM may requeue
+    assert cfg.hydra.launcher.max_num_timeout > 0 and requeues == [cfg.hydra.launcher.max_num_timeout]
+    for line in (f"#SBATCH --signal=USR2@{cfg.hydra.launcher.signal_delay_s}", "#SBATCH --requeue",
+                 "#SBATCH --open-mode=append"):
+        assert line in script, f"{line!r} not in the sbatch script:\n{script}"
 
 
 def test_joblib_launcher_config():

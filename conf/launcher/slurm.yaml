@@ -23,5 +23,13 @@ hydra:
     timeout_min: 720             # the paper's 30 epochs took about 11 h on 4 V100
     account: null
     qos: null
-    max_num_timeout: 0           # a timed-out point is re-run by re-running the sweep (it resumes)
+    # Requeue (docs/resume.md): submitit asks SLURM for USR2 signal_delay_s before the time limit;
+    # the run writes last.ckpt after its current batch, submitit requeues the job and the requeued
+    # job continues the point from last.ckpt. Time-outs are requeued up to max_num_timeout times
+    # (preemptions that send USR2 always are); then the point stays interrupted until the sweep
+    # is re-run. signal_delay_s covers a validation, one batch and writing last.ckpt.
+    max_num_timeout: 3
+    signal_delay_s: 300
+    additional_parameters:
+      requeue: true              # sbatch --requeue: SLURM may requeue it (preemption, node failure)
     setup: null                  # shell lines before the job, e.g. ["source .venv/bin/activate"]

@@ -10,9 +10,11 @@ lara_history) are all plain types (tests/test_checkpoints.py).
 from __future__ import annotations
 
 import logging
+import os
 import pickle
 import random
 import re
+import signal
 from pathlib import Path
 
 import lightning as L
@@ -115,20 +117,78 @@ class ResumeState(L.Callback):
 
 
 class CheckpointOnSigterm(L.Callback):
-    """SIGTERM (scancel, a cluster's preemption, kill) ends fit after the current batch with a
-    checkpoint: Lightning's handler only sets trainer.received_sigterm and stops at the epoch's
-    end, which can be long after the cluster's kill. last.ckpt is rewritten with the state after
-    that batch; train() records status interrupted and exits non-zero.
+    """SIGTERM, and the signal a submitit job gets before its time limit, end fit after the current
+    batch with a checkpoint.
+
+    SIGTERM (scancel, a cluster's preemption, kill): Lightning's handler only sets
+    trainer.received_sigterm and stops at the epoch's end, which can be long after the cluster's
+    kill. Here last.ckpt is rewritten with the state after that batch; train() records status
+    interrupted and exits non-zero.
+
+    In a submitit job (launcher=slurm): sbatch's `--signal=USR2@<signal_delay_s>` sends USR2 that
+    long before the time limit (and at a preemption where the cluster sets
+    PreemptParameters=send_user_signal). submitit's handler for it requeues the job and exits at
+    once, in the middle of a step, without a checkpoint. During fit that handler is held back: the
+    signal is noted, last.ckpt is written after the batch, and then submitit's handler runs (rank 0:
+    `scontrol requeue`, then exit; the requeued job continues from last.ckpt through resume.decide).
+
+    Under DDP the ranks decide together (any rank signalled: all save, at the same batch), since
+    saving a checkpoint waits for every rank.
     """
 
     def __init__(self, last_path: Path):
         self.last_path = Path(last_path)
+        self._signum = None  # submitit's requeue signal, in a submitit job
+        self._submitit_handler = None
+        self._held_frame = None  # the frame submitit's handler gets once last.ckpt is written
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        # after the Trainer has set its own handlers: it puts back the ones it found when fit ends
+        if "SUBMITIT_FOLDER" not in os.environ:  # set by submitit in its jobs
+            return
+        from submitit.core.job_environment import JobEnvironment
+
+        self._signum = JobEnvironment._usr_sig()  # USR2, or $SUBMITIT_PREEMPT_SIGNAL
+        handler = signal.getsignal(self._signum)
+        if callable(handler):
+            self._submitit_handler = handler
+            signal.signal(self._signum, self._hold)
+
+    def _hold(self, signum, frame) -> None:
+        self._held_frame = frame
+
+    def _release(self) -> None:
+        """Give the signal back to submitit's handler."""
+        if self._submitit_handler is not None:
+            signal.signal(self._signum, self._submitit_handler)
+            self._submitit_handler = None
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
-        if trainer.received_sigterm:
-            trainer.save_checkpoint(self.last_path)
-            log.warning("SIGTERM: saved %s at step %d; stopping", self.last_path, trainer.global_step)
-            raise SIGTERMException(143)
+        signalled = trainer.received_sigterm or self._held_frame is not None
+        if not trainer.strategy.reduce_boolean_decision(signalled, all=False):
+            return
+        trainer.save_checkpoint(self.last_path)
+        name = "SIGTERM" if self._held_frame is None else signal.Signals(self._signum).name
+        log.warning("%s: saved %s at step %d; stopping", name, self.last_path, trainer.global_step)
+        if self._held_frame is not None:
+            handler, frame = self._submitit_handler, self._held_frame
+            self._held_frame = None
+            self._release()
+            try:
+                handler(self._signum, frame)  # rank 0: requeue and sys.exit(-1); other ranks return
+            except Exception as e:  # noqa: BLE001 - not requeued (timed out too often, scontrol failed)
+                log.warning("submitit did not requeue the job: %s", e)
+        raise SIGTERMException(143)
+
+    def on_exception(self, trainer, pl_module, exception) -> None:
+        self._release()
+
+    def teardown(self, trainer, pl_module, stage: str) -> None:
+        held = self._held_frame is not None
+        self._held_frame = None
+        self._release()
+        if held:  # it came after the last batch (final validation): submitit requeues now
+            signal.raise_signal(self._signum)
 
 
 class KeepCsvRows(L.Callback):
