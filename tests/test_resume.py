@@ -15,7 +15,7 @@ import pytest
 import torch
 from torch.utils.data import DataLoader, TensorDataset
 
-from helpers import REPO
+from helpers import REPO, compose
 from lara.data.datamodule import BevDataModule, EpochShuffle
 from lara.training.checkpoints import CheckpointOnSigterm, ResumeState, checkpoint_callbacks
 from lara.training.record import RunRecord
@@ -185,6 +185,28 @@ def test_submitits_signal_writes_last_ckpt_after_the_batch_then_submitit_requeue
     assert requeued == [(3, 14)]
     resubmitted = DelayedSubmission.load(JobPaths(job, job_id="7").submitted_pickle)  # what the requeued job runs
     assert isinstance(resubmitted.function, SlurmLauncher) and resubmitted.args[0] == ["latents.N=64"]
+
+
+# ---------------------------------------------------------------- W&B
+
+
+def test_a_continued_run_logs_to_the_same_offline_wandb_run(tmp_path, monkeypatch):
+    from lara.training.build import build_logger
+    from lara.training.fit import finish_wandb
+
+    for key in ("HOME", "WANDB_DIR", "WANDB_CONFIG_DIR", "WANDB_CACHE_DIR", "WANDB_DATA_DIR"):
+        monkeypatch.setenv(key, str(tmp_path / "home"))
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    cfg = compose(["experiment=tiny", "logger=wandb"])
+    ids = []
+    for attempt in range(2):  # the first attempt, then the continued one in the same run dir
+        logger = build_logger(cfg, tmp_path / "run", {})
+        ids.append(logger.experiment.id)
+        finish_wandb()
+    assert ids[0] == ids[1] == (tmp_path / "run" / "wandb_run_id").read_text().strip()
+    # two offline segments of one run: `wandb sync <run dir>/wandb/` uploads them in start order
+    segments = sorted((tmp_path / "run" / "wandb").glob("offline-run-*"))
+    assert len(segments) == 2 and all(d.name.endswith(f"-{ids[0]}") for d in segments)
 
 
 # ---------------------------------------------------------------- the training order

@@ -201,9 +201,9 @@ def wandb_run_id(output_dir: Path) -> dict:
     path = output_dir / WANDB_ID_FILE
     if path.is_file():
         return {"id": path.read_text().strip(), "resume": "allow"}
-    import wandb
+    from wandb.sdk.lib.runid import generate_id  # wandb 0.31 has no wandb.util.generate_id
 
-    run_id = wandb.util.generate_id()
+    run_id = generate_id()
     if rank_zero_only.rank == 0:
         output_dir.mkdir(parents=True, exist_ok=True)
         path.write_text(run_id + "\n")
