@@ -72,8 +72,9 @@ class ResumeState(L.Callback):
     """What a continued run needs besides Lightning's own state, and one Lightning fix.
 
     - The random number generators (torch, CUDA, numpy, Python) are saved with every checkpoint
-      and restored before fit draws the next epoch's shuffle, so a run continued from an epoch-end
-      checkpoint sees the same data order and dropout as the uninterrupted run.
+      and restored before fit, so a run continued from an epoch-end checkpoint draws the same
+      random numbers in training (drop path) as the uninterrupted run. The data order does not
+      depend on them (lara.data.datamodule.EpochShuffle).
     - Lightning 2.6 counts the epoch of an epoch-end checkpoint twice when it restores it with
       max_steps set (FitLoop.restarting is forced on for "iteration-based training", the restart
       stage is RESTARTED_ON_EPOCH_END and FitLoop.on_advance_end runs once more for the restored
