@@ -15,8 +15,9 @@ import pytest
 import torch
 from torch.utils.data import DataLoader, TensorDataset
 
-from helpers import REPO
-from lara.training.checkpoints import ResumeState, checkpoint_callbacks
+from helpers import REPO, compose
+from lara.data.datamodule import BevDataModule, EpochShuffle
+from lara.training.checkpoints import CheckpointOnSigterm, ResumeState, checkpoint_callbacks
 from lara.training.record import RunRecord
 from lara.training.resume import LastCheckpoint, RunDirState, decide
 
@@ -131,7 +132,117 @@ def test_a_run_continued_from_an_epoch_end_checkpoint_stops_where_the_uninterrup
     assert torch.load(last, weights_only=True)["global_step"] == die_at
     continued, module = toy_fit(tmp_path / "cont", max_epochs, max_steps, ckpt_path=last)
     assert (continued.global_step, continued.current_epoch) == (whole.global_step, whole.current_epoch)
+    # the loggers' step (Lightning replays the restored epoch's end, counting its last batch again)
+    assert continued.fit_loop.epoch_loop._batches_that_stepped == whole.fit_loop.epoch_loop._batches_that_stepped
     assert module.val_steps == [s for s in whole_module.val_steps if s > die_at]
+
+
+# ---------------------------------------------------------------- SLURM: submitit's signal
+
+
+class Signal(L.Callback):
+    def __init__(self, step, signum):
+        self.step, self.signum = step, signum
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        if trainer.global_step == self.step:
+            os.kill(os.getpid(), self.signum)  # as SLURM does signal_delay_s before the time limit
+
+
+def test_submitits_signal_writes_last_ckpt_after_the_batch_then_submitit_requeues_the_point(tmp_path, monkeypatch):
+    """The real submitit job-side handlers (SlurmJobEnvironment._handle_signals) and the Hydra launcher's
+    checkpoint(); only `scontrol requeue` is replaced."""
+    from hydra_plugins.hydra_submitit_launcher.submitit_launcher import SlurmLauncher
+    from submitit.core.utils import DelayedSubmission, JobPaths
+    from submitit.slurm.slurm import SlurmJobEnvironment
+
+    job = tmp_path / "job"
+    job.mkdir()
+    for key, value in {"SUBMITIT_FOLDER": str(job), "SLURM_JOB_ID": "7", "SLURM_PROCID": "0"}.items():
+        monkeypatch.setenv(key, value)
+    last = tmp_path / "last.ckpt"
+    requeued = []
+    monkeypatch.setattr(SlurmJobEnvironment, "_requeue", lambda self, countdown: requeued.append(
+        (countdown, torch.load(last, weights_only=True)["global_step"])))
+    point = DelayedSubmission(SlurmLauncher(), ["latents.N=64"], "hydra.sweep.dir", 0, "job_id_for_0", {})
+    point.set_timeout(720, 3)  # hydra.launcher.timeout_min, max_num_timeout
+    usr = SlurmJobEnvironment._usr_sig()
+    saved = {s: signal.getsignal(s) for s in (usr, signal.SIGTERM, signal.SIGCONT)}
+    try:
+        SlurmJobEnvironment()._handle_signals(JobPaths(job, job_id="7"), point)
+        trainer = L.Trainer(max_epochs=4, max_steps=40, logger=False, enable_progress_bar=False,
+                            enable_model_summary=False, num_sanity_val_steps=0,
+                            callbacks=[CheckpointOnSigterm(last), Signal(13, usr)])
+        with pytest.raises(SystemExit) as stop:
+            trainer.fit(Toy())
+        assert signal.getsignal(usr).__func__.__name__ == "checkpoint_and_try_requeue"  # given back
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+    assert stop.value.code == -1  # submitit's exit after the requeue; train() records status interrupted
+    # signalled during the batch of step 13: last.ckpt holds step 14, written before the requeue;
+    # a preemption (not a time-out) leaves the countdown of time-outs at 3
+    assert requeued == [(3, 14)]
+    resubmitted = DelayedSubmission.load(JobPaths(job, job_id="7").submitted_pickle)  # what the requeued job runs
+    assert isinstance(resubmitted.function, SlurmLauncher) and resubmitted.args[0] == ["latents.N=64"]
+
+
+# ---------------------------------------------------------------- W&B
+
+
+def test_a_continued_run_logs_to_the_same_offline_wandb_run(tmp_path, monkeypatch):
+    from lara.training.build import build_logger
+    from lara.training.fit import finish_wandb
+
+    for key in ("HOME", "WANDB_DIR", "WANDB_CONFIG_DIR", "WANDB_CACHE_DIR", "WANDB_DATA_DIR"):
+        monkeypatch.setenv(key, str(tmp_path / "home"))
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    cfg = compose(["experiment=tiny", "logger=wandb"])
+    ids = []
+    for attempt in range(2):  # the first attempt, then the continued one in the same run dir
+        logger = build_logger(cfg, tmp_path / "run", {})
+        ids.append(logger.experiment.id)
+        finish_wandb()
+    assert ids[0] == ids[1] == (tmp_path / "run" / "wandb_run_id").read_text().strip()
+    # two offline segments of one run: `wandb sync <run dir>/wandb/` uploads them in start order
+    segments = sorted((tmp_path / "run" / "wandb").glob("offline-run-*"))
+    assert len(segments) == 2 and all(d.name.endswith(f"-{ids[0]}") for d in segments)
+
+
+# ---------------------------------------------------------------- the training order
+
+
+class Numbers(BevDataModule):
+    def make_dataset(self, split):
+        return TensorDataset(torch.arange(20))
+
+
+def numbers(shuffle_seed):
+    return Numbers(grid={"x_min": -10, "x_max": 10, "y_min": -10, "y_max": 10, "resolution": 1.0}, batch_size=2,
+                   shuffle_seed=shuffle_seed)
+
+
+def test_an_epochs_training_order_depends_only_on_the_seed_and_the_epoch():
+    def order(sampler, epoch):
+        sampler.set_epoch(epoch)
+        torch.rand(3)  # other draws of the global RNG change nothing
+        return list(sampler)
+
+    data = range(20)
+    a, b = EpochShuffle(data, seed=0), EpochShuffle(data, seed=0)
+    in_order = {e: order(a, e) for e in (0, 1, 2)}
+    assert {e: order(b, e) for e in (2, 0, 1)} == in_order  # whatever came before (a continued run)
+    assert in_order[0] != in_order[1] and sorted(in_order[1]) == list(data)
+    assert order(EpochShuffle(data, seed=1), 0) not in (in_order[0], in_order[1])  # not seed + epoch
+
+
+def test_making_the_training_iterator_draws_nothing_from_the_global_rng():
+    loader = numbers(shuffle_seed=5).train_dataloader()
+    assert isinstance(loader.sampler, EpochShuffle) and loader.sampler.seed == 5
+    state = torch.get_rng_state()
+    first = [int(i) for batch in loader for i in batch[0]]
+    assert torch.equal(torch.get_rng_state(), state)
+    assert [int(i) for batch in numbers(shuffle_seed=5).train_dataloader() for i in batch[0]] == first
 
 
 # ---------------------------------------------------------------- real processes
@@ -169,8 +280,6 @@ TINY = ["experiment=tiny", "logger=csv", "trainer.max_epochs=4", "trainer.max_st
 
 
 @pytest.mark.slow  # three CLI runs, ~35 s
-@pytest.mark.xfail(strict=True, reason="open: after the continue, val/iou differs from the 2nd validation on "
-                   "(0.0637 vs 0.0644 at step 8) and the logger step is one ahead (docs/resume.md, Open)")
 def test_a_run_killed_after_its_first_checkpoint_and_continued_ends_as_the_uninterrupted_one(tmp_path):
     whole = start([*TINY, "hydra.run.dir=whole"], tmp_path)
     assert whole.wait(timeout=300) == 0, whole.stdout.read()[-3000:]

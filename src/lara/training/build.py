@@ -26,7 +26,9 @@ MODEL_CONF = Path(__file__).resolve().parents[3] / "conf" / "model" / "lara.yaml
 
 
 def build_datamodule(cfg: DictConfig) -> BevDataModule:
-    dm = instantiate(cfg.data, _convert_="all")
+    # the run's seed fixes every epoch's training order (EpochShuffle), as it does under DDP
+    # (Lightning's DistributedSampler is seeded by seed_everything's seed)
+    dm = instantiate(cfg.data, _convert_="all", shuffle_seed=int(cfg.seed))
     if not isinstance(dm, BevDataModule):
         raise TypeError(f"data._target_ must build a lara.data.datamodule.BevDataModule, got {type(dm).__name__}")
     return dm
@@ -199,9 +201,9 @@ def wandb_run_id(output_dir: Path) -> dict:
     path = output_dir / WANDB_ID_FILE
     if path.is_file():
         return {"id": path.read_text().strip(), "resume": "allow"}
-    import wandb
+    from wandb.sdk.lib.runid import generate_id  # wandb 0.31 has no wandb.util.generate_id
 
-    run_id = wandb.util.generate_id()
+    run_id = generate_id()
     if rank_zero_only.rank == 0:
         output_dir.mkdir(parents=True, exist_ok=True)
         path.write_text(run_id + "\n")
