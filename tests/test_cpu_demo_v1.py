@@ -27,6 +27,7 @@ INPUT_EMBEDDINGS_CPU_FIRST_POINT = {
     'data._target_': 'lara.data.simscenes.SimScenesDataModule',
     'data.batch_size': 4,
     'data.box_raster': 'centre',
+    'data.shuffle': 'global_rng',
     'data.total_batch': None,
     'encoder.backbone_kwargs': None,
     'encoder.pixel_offset': 3.5,
@@ -185,7 +186,7 @@ def test_bundle_differs_from_the_default_by_the_residual_decoder_and_the_v1_conv
     default, bundle = flat_config([]), flat_config(["experiment=cpu_demo_v1"])
     assert {k for k in default if default[k] != bundle[k]} == {
         "decoder.residual", "model.residual_decoder",  # trainability=all
-        "encoder.pixel_offset", "encoder.stride16_resize", "learned_embedding_init_std",  # conventions=v1
+        "encoder.pixel_offset", "encoder.stride16_resize", "learned_embedding_init_std", "data.shuffle",  # conventions=v1
     }
     assert bundle["decoder.residual"] is True and bundle["encoder.pixel_offset"] == 3.5
 

@@ -24,6 +24,7 @@ include_emergency: true    # false = CVT's vehicle class without vehicle.emergen
 auto_prepare: true         # build a missing label cache in prepare_data() instead of failing
 batch_size: 2              # per device
 total_batch: null          # samples per optimizer step (null: not enforced); reached by gradient accumulation
+shuffle: epoch_seeded      # the training order of epoch e depends only on (seed, e) | global_rng (conventions=v1)
 val_batch_size: null
 num_workers: 4
 pin_memory: true

@@ -15,6 +15,7 @@ from lara.geometry import BevGrid
 # The splits each Trainer call reads (keys are lightning's TrainerFn / setup stage values).
 STAGE_SPLITS = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}
 ALL_SPLITS = ("train", "val", "test")
+SHUFFLES = ("epoch_seeded", "global_rng")  # data.shuffle
 
 
 class EpochShuffle(RandomSampler):
@@ -43,7 +44,10 @@ class BevDataModule(L.LightningDataModule):
 
     Subclasses implement `make_dataset(split)` for split in {"train", "val", "test"} and may
     override `prepare_data()` (runs once, on rank zero: rendering or label caches).
-    `shuffle_seed` (the run's seed) fixes the training order of every epoch (EpochShuffle).
+    `shuffle_seed` (the run's seed) fixes the training order of every epoch (EpochShuffle);
+    `shuffle="global_rng"` is the plain DataLoader shuffle drawn from torch's global RNG, with which
+    the CPU tables in docs/results/ were measured (conventions=v1): it reproduces them, but a run
+    continued from a checkpoint then sees other orders than the uninterrupted one.
     """
 
     def __init__(
@@ -59,8 +63,12 @@ class BevDataModule(L.LightningDataModule):
         pin_memory: bool = False,
         total_batch: int | None = None,
         shuffle_seed: int = 0,
+        shuffle: str = "epoch_seeded",
     ):
         super().__init__()
+        if shuffle not in SHUFFLES:
+            raise ValueError(f"data.shuffle={shuffle!r} is unknown; choose one of {list(SHUFFLES)}")
+        self.shuffle = shuffle
         self.grid = BevGrid.from_config(grid)
         self.tasks = check_tasks(tasks)
         self.image_size = tuple(int(v) for v in image_size)
@@ -114,6 +122,9 @@ class BevDataModule(L.LightningDataModule):
 
     def _loader(self, split: str, shuffle: bool, batch_size: int) -> DataLoader:
         dataset = self.dataset(split)
+        if self.shuffle == "global_rng":
+            return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=self.num_workers,
+                              pin_memory=self.pin_memory, persistent_workers=self.num_workers > 0, drop_last=shuffle)
         return DataLoader(
             dataset,
             batch_size=batch_size,

@@ -34,6 +34,7 @@ class SimScenesDataModule(BevDataModule):
         pin_memory: bool = False,
         total_batch: int | None = None,
         shuffle_seed: int = 0,
+        shuffle: str = "epoch_seeded",
         cache_dir=None,
         render_processes: int | None = None,
         min_visibility: int = 1,
@@ -46,7 +47,7 @@ class SimScenesDataModule(BevDataModule):
         names = tuple(s.name for s in rig_specs(rig, None if cameras is None else list(cameras)))
         super().__init__(grid=grid, tasks=tasks, image_size=image_size, cameras=names, batch_size=batch_size,
                          val_batch_size=val_batch_size, num_workers=num_workers, pin_memory=pin_memory,
-                         total_batch=total_batch, shuffle_seed=shuffle_seed)
+                         total_batch=total_batch, shuffle_seed=shuffle_seed, shuffle=shuffle)
         self.sizes = {"train": num_train, "val": num_val, "test": num_test}
         self.options = dict(
             seed=seed, image_size=self.image_size, grid=self.grid, tasks=self.tasks, rig=rig, cameras=names,
