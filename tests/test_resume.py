@@ -68,6 +68,12 @@ def test_ckpt_path_last():
     assert d.action == "refuse" and f"there is no {LAST}" in d.reason
 
 
+
+@pytest.fixture(autouse=True)
+def in_tmp_dir(tmp_path, monkeypatch):
+    """Trainers built here without a root dir write checkpoints/ into the working directory."""
+    monkeypatch.chdir(tmp_path)
+
 # ---------------------------------------------------------------- Lightning's stopping rules
 
 
@@ -206,7 +212,8 @@ def test_a_continued_run_logs_to_the_same_offline_wandb_run(tmp_path, monkeypatc
     assert ids[0] == ids[1] == (tmp_path / "run" / "wandb_run_id").read_text().strip()
     # two offline segments of one run: `wandb sync <run dir>/wandb/` uploads them in start order
     segments = sorted((tmp_path / "run" / "wandb").glob("offline-run-*"))
-    assert len(segments) == 2 and all(d.name.endswith(f"-{ids[0]}") for d in segments)
+    # (named offline-run-<time>-<id>, and -<id>-1 when both started in the same second)
+    assert len(segments) == 2 and all(f"-{ids[0]}" in d.name for d in segments)
 
 
 # ---------------------------------------------------------------- the training order
