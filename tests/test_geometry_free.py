@@ -4,6 +4,7 @@ the final checkpoint, and the encoder pretraining is one cached command that the
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -170,7 +171,12 @@ def test_the_temperature_of_a_latent_scales_its_logits():
 def test_azimuth_curriculum_final_checkpoint_has_no_prior_and_ignores_extrinsics(tmp_path):
     # 4 steps with the bias faded over the first 2: the end of training is bias-free.
     run("train.py", ["experiment=tiny", "trainability=azimuth_curriculum", "azimuth_bias.fade_steps=2",
-                     "input_emb=fourier", "run_test=false", "hydra.run.dir=run"], tmp_path)
+                     "trainer.val_check_interval=2", "input_emb=fourier", "run_test=false", "hydra.run.dir=run"],
+        tmp_path)
+    record = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert record["best"]["may_be_best"] and record["best"]["step"] > 2  # chosen after the fade only
+    history = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=True)["lara_history"]
+    assert [(h["step"], h["may_be_best"]) for h in history] == [(2, False), (4, True)]  # step 2: bias at 0.5
     ckpts = sorted((tmp_path / "run" / "checkpoints").glob("*.ckpt"))
     assert {p.name.split("-")[0] for p in ckpts} == {"best", "last.ckpt"}, ckpts
     for path in ckpts:

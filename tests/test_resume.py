@@ -18,6 +18,7 @@ from torch.utils.data import DataLoader, TensorDataset
 from helpers import REPO, compose
 from lara.data.datamodule import BevDataModule, EpochShuffle
 from lara.training.checkpoints import CheckpointOnSigterm, ResumeState, checkpoint_callbacks
+from lara.training.module import BEST_MONITOR
 from lara.training.record import RunRecord
 from lara.training.resume import LastCheckpoint, RunDirState, decide
 
@@ -88,6 +89,7 @@ class Toy(L.LightningModule):
 
     def validation_step(self, batch, batch_idx):
         self.log("val/iou", self.w(batch[0]).mean())
+        self.log(BEST_MONITOR, self.w(batch[0]).mean())  # what the project's best checkpoint monitors
 
     def on_validation_epoch_end(self):
         self.val_steps.append(self.global_step)

@@ -10,6 +10,7 @@ from hydra.utils import instantiate
 
 from helpers import compose, hydra_job, only_run_dir, run_cli
 from lara.training.build import build_datamodule, build_module
+from lara.training.module import BEST_MONITOR
 
 INPUTS = ["rays", "plucker", "cam_idx", "fourier", "petr", "rays_cam_idx_fourier", "cam_idx_fourier"]
 QUERIES = ["coords_radial", "coords", "fourier", "learned"]
@@ -191,6 +192,7 @@ def test_last_checkpoint_follows_the_run_after_the_best_one(tmp_path):
 
         def validation_step(self, batch, batch_idx):
             self.log("val/iou", 1.0 / (self.current_epoch + 1))
+            self.log(BEST_MONITOR, 1.0 / (self.current_epoch + 1))  # what the best checkpoint monitors
 
         def configure_optimizers(self):
             return torch.optim.SGD(self.parameters(), lr=0.1)

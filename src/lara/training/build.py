@@ -116,6 +116,7 @@ def build_module(cfg: DictConfig, dm: BevDataModule) -> BevSegmentationModule:
         step_size_epochs=cfg.scheduler.step_size_epochs,
         gamma=cfg.scheduler.gamma,
         distance_bands=[tuple(b) for b in cfg.metrics.distance_bands],
+        best_without_prior=int(cfg.azimuth_bias.get("fade_steps") or 0) > 0,
     )
 
 

@@ -23,6 +23,8 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
+from lara.training.module import BEST_MONITOR
+
 log = logging.getLogger(__name__)
 
 
@@ -33,7 +35,7 @@ def checkpoint_callbacks(ckpt_dir: Path) -> tuple[ModelCheckpoint, ModelCheckpoi
     best validation it would lag behind the run; a second callback without a monitor keeps it
     current. fit() also saves it once more when fit ends.
     """
-    best = ModelCheckpoint(dirpath=str(ckpt_dir), filename="best-{epoch}-{step}", monitor="val/iou", mode="max")
+    best = ModelCheckpoint(dirpath=str(ckpt_dir), filename="best-{epoch}-{step}", monitor=BEST_MONITOR, mode="max")
     latest = ModelCheckpoint(dirpath=str(ckpt_dir), filename="last", enable_version_counter=False)
     return best, latest
 

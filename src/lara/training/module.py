@@ -28,6 +28,9 @@ def make_adamw(parameters, lr: float, weight_decay: float, fused: bool | None = 
     return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, fused=bool(fused))
 
 
+BEST_MONITOR = "val/iou_for_best"  # val/iou, or -1 where the validation may not be the best one
+
+
 class BevSegmentationModule(L.LightningModule):
     """Trains a BEV segmentation model (LaRa) with BCE-with-logits.
 
@@ -48,8 +51,13 @@ class BevSegmentationModule(L.LightningModule):
         step_size_epochs: int = 20,
         gamma: float = 0.1,
         distance_bands=(),
+        best_without_prior: bool = False,
     ):
         super().__init__()
+        # azimuth_bias.fade_steps > 0: only a validation made with the prior faded to exactly 0 can
+        # be the best one (checkpoint, metrics.json `best`, W&B best/...), so the model that is
+        # tested and reported takes no geometry from the prior.
+        self.best_without_prior = bool(best_without_prior)
         if scheduler not in ("constant", "step", "cosine"):
             raise ValueError(f"scheduler.name must be 'constant', 'step' or 'cosine', got {scheduler!r}")
         self.model = model
@@ -118,8 +126,16 @@ class BevSegmentationModule(L.LightningModule):
 
     def on_validation_epoch_end(self):
         logged = self._eval_epoch_end("val")
+        eligible = self.may_be_best()
+        # what the best checkpoint monitors (not logged): -1 for a validation that may not be the best
+        self.log(BEST_MONITOR, logged["val/iou"] if eligible else torch.tensor(-1.0), logger=False)
         if not self.trainer.sanity_checking:
-            self.history.append({**logged, "epoch": self.current_epoch, "step": self.global_step})
+            self.history.append({**logged, "epoch": self.current_epoch, "step": self.global_step,
+                                 "may_be_best": eligible})
+
+    def may_be_best(self) -> bool:
+        prior = getattr(self.model, "azimuth_prior", None)
+        return not self.best_without_prior or prior is None or float(prior.scale) == 0.0
 
     def on_test_epoch_end(self):
         self.last_test = self._eval_epoch_end("test")
@@ -156,5 +172,5 @@ class BevSegmentationModule(L.LightningModule):
         self.history = list(checkpoint.get("lara_history", []))
 
     def best_val(self, key: str = "val/iou") -> dict | None:
-        finite = [h for h in self.history if not math.isnan(h.get(key, math.nan))]
+        finite = [h for h in self.history if not math.isnan(h.get(key, math.nan)) and h.get("may_be_best", True)]
         return max(finite, key=lambda h: h[key]) if finite else None
