@@ -11,6 +11,8 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from lara.training.record import flat_config
+
 log = logging.getLogger(__name__)
 
 CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
@@ -29,19 +31,11 @@ RECIPE_KEYS = (
 
 def recipe_values(cfg) -> dict:
     """Flat {dotted key: resolved value} of the RECIPE_KEYS of a config."""
-    flat = {}
-
-    def walk(key, value):
-        if isinstance(value, dict):
-            for k, v in value.items():
-                walk(f"{key}.{k}", v)
-        else:
-            flat[key] = value
-
+    nodes = {}
     for key in RECIPE_KEYS:
         node = OmegaConf.select(cfg, key, default=None)
-        walk(key, OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node)
-    return flat
+        nodes[key] = OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
+    return flat_config(nodes)
 
 
 def compose_experiment(experiment: str):
