@@ -1,13 +1,17 @@
 # The paper's attention study (section 4.4, supplementary "attention consistency across cameras"):
 #   python src/attention.py ckpt_path=<file> [split=val num_samples=50 latent=10 head=5]
+#   python src/attention.py sweep_dir=multirun/<sweep>     # every finished run: one MSE table
 # The model (and, unless you pick `data=` / `grid=` here, the data) come from the checkpoint.
-# Writes attention.json (MSE on overlaps) and PNGs per plotted sample; see docs/attention.md.
+# Writes attention.json (MSE on overlaps) and PNGs per plotted sample; with sweep_dir, one study per
+# run under <sweep_dir>/attention/ and attention.md (mean ± std over seeds); see docs/attention.md.
 defaults:
   - data: null
   - grid: null
   - _self_
 
-ckpt_path: ???
+ckpt_path: null            # one checkpoint ...
+sweep_dir: null            # ... or every finished run of a sweep (src/train.py -m), one of the two
+checkpoint: best           # with sweep_dir: each run's best (by val IoU) or last checkpoint
 split: val                 # train | val | test
 num_samples: null          # the MSE is averaged over the split's first num_samples (null: all of it)
 num_plot_samples: 2        # samples drawn (reprojection and polar plots)

@@ -1,7 +1,9 @@
 """The attention study: `python src/attention.py ckpt_path=<file> [split=val num_samples=50 latent=10 head=5]`.
 
 Writes attention.json (the MSE on overlaps) and, per plotted sample, the reprojection and polar
-plots into the Hydra output dir; see lara.evaluation.attention_study and docs/attention.md.
+plots into the Hydra output dir; `sweep_dir=multirun/<sweep>` instead studies every finished run
+of the sweep and writes <sweep_dir>/attention/attention.md, one MSE table (mean ± std over seeds).
+See lara.evaluation.attention_study and docs/attention.md.
 """
 
 import hydra
@@ -12,12 +14,12 @@ from omegaconf import DictConfig, OmegaConf
 def main(cfg: DictConfig):
     from hydra.core.hydra_config import HydraConfig
 
-    from lara.evaluation.attention_study import attention_study
+    from lara.evaluation.attention_study import attention_over_sweep, attention_study
 
-    out_dir = HydraConfig.get().runtime.output_dir
-    record = attention_study(
-        cfg.ckpt_path,
-        out_dir,
+    if (cfg.ckpt_path is None) == (cfg.sweep_dir is None):
+        raise SystemExit("attention.py: give exactly one of ckpt_path=<file.ckpt> and sweep_dir=<multirun dir> "
+                         f"(got ckpt_path={cfg.ckpt_path}, sweep_dir={cfg.sweep_dir})")
+    study = dict(
         split=cfg.split,
         num_samples=cfg.num_samples,
         num_plot_samples=cfg.num_plot_samples,
@@ -29,8 +31,14 @@ def main(cfg: DictConfig):
         data=cfg.get("data"),
         grid=cfg.get("grid"),
         data_updates=OmegaConf.to_container(cfg.data_updates, resolve=True),
-        progress=cfg.progress,
     )
+    if cfg.sweep_dir is not None:
+        result = attention_over_sweep(cfg.sweep_dir, checkpoint=cfg.checkpoint, progress=cfg.progress, **study)
+        print(result["markdown"].read_text())
+        print(f"written to {result['markdown']}")
+        return
+    out_dir = HydraConfig.get().runtime.output_dir
+    record = attention_study(cfg.ckpt_path, out_dir, progress=cfg.progress, **study)
     mse = record["mse_on_overlaps"]
     print(f"MSE on overlaps ({record['input_emb']}, {record['num_samples']} {cfg.split} samples): "
           f"{'undefined (no overlapping cameras)' if mse is None else f'{mse:.4f}'}; "

@@ -13,7 +13,7 @@ import nbformat
 import numpy as np
 import pytest
 import torch
-from helpers import REPO, compose
+from helpers import REPO, compose, run_cli
 from nbclient import NotebookClient
 
 from lara.analysis.attention import (
@@ -23,10 +23,12 @@ from lara.analysis.attention import (
     draw_polar,
     neighbour_pairs,
     overlap_mse,
+    overlap_table,
     peak_normalised,
     wrap_angle,
 )
-from lara.evaluation.attention_study import attention_study
+from lara.evaluation import attention_study as study_module
+from lara.evaluation.attention_study import attention_over_sweep, attention_study
 from lara.data.batch import NUSCENES_CAMERAS
 from lara.data.simscenes.rig import rig_cameras, rig_specs
 from lara.geometry import BevGrid, camera_rotation, ray_directions, rigid_transform
@@ -287,6 +289,73 @@ def test_bad_checkpoints_are_named(tmp_path):
 def test_bad_study_arguments_are_named(tiny_checkpoints, tmp_path, kwargs, message):
     with pytest.raises(ValueError, match=message):
         attention_study(tiny_checkpoints["rays"], tmp_path, progress=False, **kwargs)
+
+
+# ----------------------------------------------------------------------------- a sweep's table
+
+
+def test_overlap_table_averages_seeds_per_setting_and_names_failures():
+    def entry(emb, seed, mse, status="ok"):
+        e = {"run": f"sw/input_emb={emb},seed={seed}", "overrides": {"input_emb": emb, "seed": str(seed)},
+             "seed": seed, "status": status}
+        return {**e, "mse_on_overlaps": mse, "input_emb": emb} if status == "ok" else {**e, "reason": "ValueError: broken"}
+
+    results = {str(i): e for i, e in enumerate([
+        entry("rays", 0, 0.010), entry("rays", 1, 0.020), entry("cam_idx_fourier", 0, 0.050),
+        entry("cam_idx_fourier", 1, None, status="failed"), entry("fourier", 0, 0.030),
+    ])}
+    md = overlap_table(results, title="sw")
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+            for line in md.splitlines() if line.startswith("| ") and not line.startswith("| input_emb")}
+    assert rows["rays"] == ["0.0150 ± 0.0071", "0: 0.0100, 1: 0.0200", "0.0068"]
+    assert rows["cam_idx_fourier"] == ["0.0500", "0: 0.0500", "0.0896"]
+    assert rows["fourier"] == ["0.0300", "0: 0.0300", "—"]  # the paper has no number for it
+    assert "- cam_idx_fourier, seed 1: ValueError: broken" in md
+    assert md.index("| rays |") < md.index("| cam_idx_fourier |") < md.index("| fourier |")  # the paper's order
+
+
+@pytest.fixture(scope="module")
+def tiny_attention_sweep(tmp_path_factory):
+    root = tmp_path_factory.mktemp("attention_sweep")
+    run_cli(["-m", "experiment=tiny", "input_emb=rays,cam_idx_fourier", "seed=0,1", "run_test=false",
+             "hydra.sweep.dir=sw"], root)
+    return root
+
+
+@pytest.mark.slow  # a four-point multirun sweep in a subprocess
+def test_sweep_study_tables_every_run_and_resumes(tiny_attention_sweep, monkeypatch):
+    root = tiny_attention_sweep
+    proc = run_cli(["sweep_dir=sw", "num_plot_samples=0", "progress=false"], root, script="attention.py")
+    out = root / "sw" / "attention"
+    results = json.loads((out / "results.json").read_text())
+    assert len(results) == 4 and all(e["status"] == "ok" for e in results.values())
+    for key, e in results.items():  # each entry is that run's own study, of its best checkpoint
+        record = json.loads((out / key / "attention.json").read_text())
+        assert record["mse_on_overlaps"] == e["mse_on_overlaps"] and record["checkpoint"].endswith(".ckpt")
+        assert "/checkpoints/" in e["checkpoint"] and e["input_emb"] == e["overrides"]["input_emb"]
+    md = (out / "attention.md").read_text()
+    assert md in proc.stdout
+    rays = sorted(e["mse_on_overlaps"] for e in results.values() if e["input_emb"] == "rays")
+    row = next(line for line in md.splitlines() if line.startswith("| rays |"))
+    assert f"{np.mean(rays):.4f} ± {np.std(rays, ddof=1):.4f}" in row and "0.0068" in row
+
+    calls = []
+    monkeypatch.setattr(study_module, "attention_study", lambda *a, **k: calls.append(a) or {
+        "mse_on_overlaps": 0.5, "input_emb": "x", "num_samples": 1, "wall_time_s": 0.0})
+    attention_over_sweep(root / "sw", num_plot_samples=0, progress=False)
+    assert calls == []  # every run studied already with the same checkpoint and settings
+    attention_over_sweep(root / "sw", num_samples=1, num_plot_samples=0, progress=False)
+    assert len(calls) == 4  # other settings: studied again
+
+
+def test_the_cli_wants_one_checkpoint_or_one_sweep(tmp_path):
+    for args in ([], ["ckpt_path=a.ckpt", "sweep_dir=sw"]):
+        proc = run_cli(args, tmp_path, script="attention.py", check=False)
+        assert proc.returncode != 0
+        assert "give exactly one of ckpt_path=<file.ckpt> and sweep_dir=<multirun dir>" in proc.stderr
+    with pytest.raises(ValueError, match="sweep_dir: .* has no finished"):
+        (tmp_path / "empty").mkdir()
+        attention_over_sweep(tmp_path / "empty")
 
 
 # ----------------------------------------------------------------------------- notebook

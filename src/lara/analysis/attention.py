@@ -260,3 +260,50 @@ def attention_overlay(attention, images, cameras: Sequence[str], feat_hw: tuple[
         rgb = denormalise_image(images[cam]).astype(np.float32)
         tiles.append(((1.0 - alpha) * rgb + alpha * heat_rgb).astype(np.uint8))
     return camera_mosaic(tiles, list(cameras))
+
+
+# ----------------------------------------------------------------------------- sweep table
+
+
+def overlap_table(results: dict, title: str, split: str = "val") -> str:
+    """Markdown: the MSE on overlaps per sweep setting (mean ± std over seeds), beside the paper's.
+
+    `results`: {run key: entry} of lara.evaluation.attention_study.attention_over_sweep, each entry
+    with overrides, seed, status and (when ok) mse_on_overlaps and input_emb.
+    """
+    from pathlib import Path
+
+    from lara.analysis.paper import PAPER_MSE_ON_OVERLAPS as PAPER
+    from lara.analysis.runs import Run, mean_std, setting_label, setting_sort_key, swept_keys
+    keys = swept_keys([Run(Path(e["run"]), "ok", e["overrides"]) for e in results.values()])
+    rows: dict = {}
+    for entry in results.values():
+        setting = tuple((k, entry["overrides"].get(k, "")) for k in keys)
+        rows.setdefault(setting, []).append(entry)
+    head = " / ".join(keys) or "setting"
+    lines = [
+        f"## MSE on overlaps: {title}",
+        "",
+        f"Input-to-latent attention consistency across neighbouring cameras on the {split} split "
+        "(`python src/attention.py sweep_dir=...`): mean ± std over seeds of each run's best checkpoint; "
+        "lower means the attention agrees where cameras overlap. Paper: nuScenes, its own normalisation.",
+        "",
+        f"| {head} | MSE on overlaps | per seed | paper |",
+        "| --- | ---: | --- | ---: |",
+    ]
+    failed = []
+    for setting in sorted(rows, key=setting_sort_key):
+        entries = sorted(rows[setting], key=lambda e: e["seed"])
+        ok = [e for e in entries if e["status"] == "ok" and e["mse_on_overlaps"] is not None]
+        failed += [(setting, e) for e in entries if e["status"] != "ok"]
+        values = [e["mse_on_overlaps"] for e in ok]
+        mean, std = mean_std(values)
+        cell = "—" if not values else f"{mean:.4f}" + ("" if len(values) == 1 else f" ± {std:.4f}")
+        seeds = ", ".join(f"{e['seed']}: {e['mse_on_overlaps']:.4f}" for e in ok) or "—"
+        emb = ok[0]["input_emb"] if ok else dict(setting).get("input_emb")
+        paper = f"{PAPER[emb]:.4f}" if emb in PAPER else "—"
+        lines.append(f"| {setting_label(setting)} | {cell} | {seeds} | {paper} |")
+    if failed:
+        lines += ["", "Not studied:", ""]
+        lines += [f"- {setting_label(s)}, seed {e['seed']}: {e.get('reason', e['status'])}" for s, e in failed]
+    return "\n".join(lines) + "\n"

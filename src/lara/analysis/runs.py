@@ -34,6 +34,17 @@ class Run:
         return self.record.error if self.record else None
 
 
+def run_checkpoint(run: Run, which: str) -> Path:
+    """The run's best (by val IoU) or last checkpoint, as its metrics.json names it."""
+    key = {"best": "checkpoint_best", "last": "checkpoint_last"}.get(which)
+    if key is None:
+        raise ValueError(f"checkpoint must be best or last, got {which!r}")
+    path = getattr(run.record, key) if run.record else None
+    if not path:
+        raise FileNotFoundError(f"{run.path / 'metrics.json'} names no {key}")
+    return Path(path)
+
+
 def parse_overrides(overrides: list[str]) -> dict[str, str]:
     """["latents.N=64", "+x=1"] -> {"latents.N": "64", "x": "1"} (Hydra's +/++ prefixes dropped)."""
     out = {}

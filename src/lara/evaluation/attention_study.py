@@ -36,6 +36,7 @@ from lara.analysis.attention import (
     peak_normalised,
     polar_figure,
 )
+from lara.analysis.paper import PAPER_MSE_ON_OVERLAPS
 from lara.embeddings.input import INPUT_EMBEDDINGS
 from lara.model.lara import LaRa
 from lara.evaluation.checkpoint import checkpoint_config, load_weights
@@ -44,8 +45,6 @@ from lara.training.checkpoints import load_checkpoint
 
 log = logging.getLogger(__name__)
 
-# Supplementary, table "Impact of ray embedding on cross-camera attention consistency" (nuScenes).
-PAPER_MSE_ON_OVERLAPS = {"cam_idx_fourier": 0.0896, "rays": 0.0068}
 ATTENTION_KEY = "model.encoder_block.attn.to_q.weight"  # the input cross-attention the study reads
 
 
@@ -249,3 +248,70 @@ def attention_study(
     }
     (out_dir / "attention.json").write_text(json.dumps(record, indent=2))
     return record
+
+
+def attention_over_sweep(
+    sweep_dir,
+    *,
+    checkpoint: str = "best",
+    out_dir=None,
+    split: str = "val",
+    num_samples: int | None = None,
+    bin_deg: float = 1.0,
+    data=None,
+    grid=None,
+    data_updates=None,
+    progress: bool = True,
+    **plot_kwargs,
+) -> dict:
+    """The study of every finished run of a sweep, and one table of the MSE on overlaps.
+
+    Each run's study (its attention.json and PNGs) goes to `<out>/<run dir relative to the sweep>/`;
+    `<out>` (default `<sweep_dir>/attention`) gets results.json (one entry per run, written after
+    each study, so an interrupted command resumes) and attention.md (mean ± std over seeds per
+    sweep setting, beside the paper's). A run whose study fails is recorded with its error and the
+    others go on. The other arguments are attention_study's; `plot_kwargs` (latent, head,
+    num_plot_samples, batch_size, device) change what is drawn or how fast, not the MSE.
+    """
+    from tqdm.auto import tqdm
+
+    from lara.analysis.attention import overlap_table
+    from lara.analysis.runs import load_runs, run_checkpoint
+    from lara.atomic import write_json
+
+    sweep_dir = Path(sweep_dir)
+    out = Path(out_dir) if out_dir is not None else sweep_dir / "attention"
+    runs = [r for r in load_runs(sweep_dir) if r.status == "ok"]
+    if not runs:
+        raise ValueError(f"sweep_dir: {sweep_dir} has no finished (status ok) runs to study")
+    out.mkdir(parents=True, exist_ok=True)
+    results_path = out / "results.json"
+    results = json.loads(results_path.read_text()) if results_path.is_file() else {}
+    # What the MSE depends on: a run studied with other settings is studied again.
+    settings = dict(split=split, num_samples=num_samples, bin_deg=float(bin_deg), data=data, grid=grid,
+                    data_updates=data_updates or {})
+    settings = json.loads(json.dumps(settings, default=str))  # DictConfigs as plain values
+    for run in tqdm(runs, desc="attention study", unit="run", disable=not progress):
+        key = str(run.path.relative_to(sweep_dir))
+        ckpt = str(run_checkpoint(run, checkpoint))
+        entry = {"run": str(run.path.resolve()), "overrides": run.overrides, "seed": run.record.seed, "checkpoint": ckpt,
+                 "settings": settings}
+        done = results.get(key)
+        if done and done["status"] == "ok" and all(done.get(k) == v for k, v in entry.items()):
+            continue  # studied already, same checkpoint and settings
+        try:
+            record = attention_study(ckpt, out / key, progress=False, split=split, num_samples=num_samples,
+                                     bin_deg=bin_deg, data=data, grid=grid, data_updates=data_updates, **plot_kwargs)
+            entry.update(status="ok", mse_on_overlaps=record["mse_on_overlaps"], input_emb=record["input_emb"],
+                         num_samples=record["num_samples"], wall_time_s=record["wall_time_s"])
+        except Exception as err:  # recorded; the other runs go on
+            entry.update(status="failed", reason=f"{type(err).__name__}: {err}")
+            log.error("attention study of %s failed: %s", key, entry["reason"])
+        results[key] = entry
+        write_json(results_path, results)
+    current = {str(r.path.relative_to(sweep_dir)) for r in runs}
+    results = {k: v for k, v in results.items() if k in current}
+    markdown = out / "attention.md"
+    markdown.write_text(overlap_table(results, title=sweep_dir.name, split=split))
+    return {"results": results, "markdown": markdown}
+

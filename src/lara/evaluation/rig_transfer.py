@@ -30,21 +30,11 @@ import traceback
 from pathlib import Path
 
 from lara.analysis import rig_transfer as tables
-from lara.analysis.runs import Run, load_runs
+from lara.analysis.runs import load_runs, run_checkpoint
 from lara.atomic import write_json
 from lara.embeddings.input import CameraCountError
 from lara.evaluation.checkpoint import evaluate_checkpoint
 from lara.evaluation.rig import Condition
-
-
-def run_checkpoint(run: Run, which: str) -> Path:
-    key = {"best": "checkpoint_best", "last": "checkpoint_last"}.get(which)
-    if key is None:
-        raise ValueError(f"checkpoint must be best or last, got {which!r}")
-    path = getattr(run.record, key)
-    if not path:
-        raise FileNotFoundError(f"{run.path / 'metrics.json'} names no {key}")
-    return Path(path)
 
 
 def evaluate_all(
@@ -97,7 +87,7 @@ def _evaluate_one(run, cond, results, results_path, *, sweep_dir, trainer_cfg, s
     """Evaluate one run under one condition into `results` (skipped when already done)."""
     ckpt = run_checkpoint(run, checkpoint)
     key = f"{run.path.relative_to(sweep_dir)}::{cond.name}"
-    entry = {"run": str(run.path), "overrides": run.overrides, "seed": run.record.seed,
+    entry = {"run": str(run.path.resolve()), "overrides": run.overrides, "seed": run.record.seed,
              "condition": cond.spec(), "checkpoint": str(ckpt), "split": split, "noise_seed": noise_seed}
     done = results.get(key)
     if done and done["status"] in ("ok", "n/a") and all(done.get(k) == v for k, v in entry.items()):
