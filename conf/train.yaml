@@ -42,6 +42,7 @@ latents:
   init: normal             # normal | orthogonal (orthogonal rows with the RMS of init_std); docs/trainability.md
   compete: false           # latents compete for the tokens in the input cross-attention (slot attention)
   temperature: false       # a learned temperature per latent in the input cross-attention
+  logit_scale: null        # a learned scale of every input cross-attention logit, started here (null: off)
   mlp_ratio: 1.0           # MLP hidden width / d_model (official code: 1)
 decoder:
   heads: 4                 # decoder cross-attention heads (official code: 16)
@@ -49,6 +50,7 @@ decoder:
   query_dim: 64            # MLP_bev width = BEV feature channels (official code: 256; paper: 128)
   query_downsample: 2      # queries on a grid q times coarser, upsampled before the BEV CNN (paper: 1)
   bev_cnn_width: 16        # BEV CNN stem width (paper/LSS: 64)
+  logit_scale: null        # a learned scale of every decoder cross-attention logit, started here (null: off)
 azimuth_bias:
   # kappa: strength of the azimuth attention bias, set by trainability (0 = off, as the paper)
   learned: false           # learn kappa

@@ -166,10 +166,11 @@ def wrong_calibration(intrinsics, cam_to_ego, seed=0):
     "overrides, geometry_free",
     [
         (["input_emb=fourier", "azimuth_bias.kappa=0"], True),
+        (["input_emb=fourier", "trainability=sharp_attention"], True),
         (["input_emb=fourier", "azimuth_bias.kappa=16"], False),  # the bias carries ray azimuths
         (["input_emb=rays", "azimuth_bias.kappa=0"], False),  # the embedding does
     ],
-    ids=["fourier_no_bias", "fourier_bias", "rays_no_bias"],
+    ids=["fourier_no_bias", "fourier_sharp_attention", "fourier_bias", "rays_no_bias"],
 )
 def test_only_the_embeddings_carry_calibration(overrides, geometry_free):
     torch.manual_seed(0)

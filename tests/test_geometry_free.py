@@ -19,7 +19,8 @@ from lara.model.attention import MultiHeadAttention, attention_weights, competit
 from lara.model.lara import initial_latents
 from lara.training.build import build_datamodule, build_model, build_module
 
-CANDIDATES = ["azimuth_curriculum", "latent_competition", "orthogonal_temperature", "pretrained_encoder"]
+CANDIDATES = ["azimuth_curriculum", "latent_competition", "orthogonal_temperature", "pretrained_encoder",
+              "sharp_attention"]
 # A tiny pretraining: 2 + 1 samples, 2 steps of 4 images.
 TINY_PRETRAINING = ["encoder_pretraining.num_samples=2", "encoder_pretraining.eval_samples=1",
                     "encoder_pretraining.steps=2", "encoder_pretraining.batch_size=4",
@@ -86,6 +87,8 @@ def test_the_candidates_are_off_by_default():
     assert cfg.encoder_pretraining is None and cfg.azimuth_bias.fade_steps == 0
     model = tiny_model(compose(["experiment=tiny"]))
     assert model.encoder_block.attn.compete is False and model.encoder_block.attn.log_temperature is None
+    assert cfg.latents.logit_scale is None and cfg.decoder.logit_scale is None
+    assert model.encoder_block.attn.log_logit_scale is None and model.decoder_block.attn.log_logit_scale is None
 
 
 # ---- latent competition -----------------------------------------------------------------------
@@ -164,6 +167,46 @@ def test_the_temperature_of_a_latent_scales_its_logits():
         tempered.log_temperature.fill_(math.log(2.0))
         plain.to_q.weight.mul_(2.0), plain.to_q.bias.mul_(2.0)  # doubled queries = doubled logits
     torch.testing.assert_close(tempered(x, ctx), plain(x, ctx))
+
+
+# ---- sharp attention: a learned logit scale ---------------------------------------------------
+
+def test_the_logit_scale_multiplies_every_logit_and_is_learned():
+    torch.manual_seed(0)
+    plain = MultiHeadAttention(query_dim=8, context_dim=6, heads=2)
+    scaled = MultiHeadAttention(query_dim=8, context_dim=6, heads=2, logit_scale=4.0)
+    scaled.load_state_dict(plain.state_dict(), strict=False)
+    assert scaled.log_logit_scale.exp().item() == pytest.approx(4.0)
+    x, ctx = torch.randn(2, 3, 8), torch.randn(2, 5, 6)
+    with torch.no_grad():
+        plain.to_q.weight.mul_(4.0), plain.to_q.bias.mul_(4.0)  # 4x queries = 4x logits
+    torch.testing.assert_close(scaled(x, ctx), plain(x, ctx))
+    scaled(x, ctx).sum().backward()
+    assert scaled.log_logit_scale.grad is not None and scaled.log_logit_scale.grad != 0
+
+
+def test_sharp_attention_starts_sharper_than_the_default():
+    """The recipe's point: at init the default attention is near-uniform, the scaled one is not."""
+    def entropy_ratio(overrides):
+        torch.manual_seed(0)
+        cfg = compose(["experiment=tiny", *overrides])
+        _, images, k, e = tiny_inputs(cfg)
+        with torch.no_grad():
+            _, att = tiny_model(cfg).eval()(images, k, e, return_attention=True)
+        a = att["decoder"]  # [B, H, Xq*Yq, N]
+        return float(-(a * a.clamp_min(1e-12).log()).sum(-1).mean() / math.log(a.shape[-1]))
+
+    plain = entropy_ratio(["trainability=init_std"])
+    sharp = entropy_ratio(["trainability=sharp_attention"])
+    assert plain > 0.95 and sharp < plain - 0.1
+
+
+@pytest.mark.parametrize("key", ["latents.logit_scale", "decoder.logit_scale"])
+def test_a_bad_logit_scale_is_refused_naming_the_key(key):
+    from lara.config_checks import config_problems
+
+    problems = config_problems(compose([f"{key}=0"]))
+    assert any(p.startswith(f"{key}=0: must be a finite number > 0, or null") for p in problems), problems
 
 
 # ---- the azimuth curriculum leaves no prior -------------------------------------------------

@@ -23,3 +23,5 @@ azimuth_bias_learned: ${azimuth_bias.learned}
 latent_init: ${oc.select:latents.init,normal}
 latent_competition: ${oc.select:latents.compete,false}
 latent_temperature: ${oc.select:latents.temperature,false}
+input_logit_scale: ${oc.select:latents.logit_scale,null}
+decoder_logit_scale: ${oc.select:decoder.logit_scale,null}

@@ -188,6 +188,8 @@ def _check_model(p: Problems, grid_shape) -> None:
         p.add("decoder.query_downsample", q, f"must divide the grid's {grid_shape[0]} x {grid_shape[1]} cells")
     p.integer("decoder.bev_cnn_width", 1)
     p.boolean("decoder.residual")
+    for key in ("latents.logit_scale", "decoder.logit_scale"):
+        p.number(key, 0, above=True, optional=True, why=" (null: off)")
     p.number("azimuth_bias.kappa")
     p.boolean("azimuth_bias.learned")
     p.integer("azimuth_bias.fade_steps", 0, why=" (0: no fade)")

@@ -58,7 +58,9 @@ class MultiHeadAttention(nn.Module):
 
     compete: the queries compete for the keys (competitive_attention_weights) instead of each
     query's softmax over the keys. query_temperatures=Lq: a learned temperature per query
-    (exp of a parameter, 1 at init) multiplies that query's logits in every head.
+    (exp of a parameter, 1 at init) multiplies that query's logits in every head. logit_scale=s:
+    one learned scale (exp of a parameter, s at init) multiplies every logit, so that the
+    attention starts sharp instead of near-uniform.
     """
 
     def __init__(
@@ -70,15 +72,20 @@ class MultiHeadAttention(nn.Module):
         dim: int | None = None,
         compete: bool = False,
         query_temperatures: int | None = None,
+        logit_scale: float | None = None,
     ):
         super().__init__()
         dim = query_dim if dim is None else dim
+        if logit_scale is not None and not logit_scale > 0:
+            raise ValueError(f"attention logit_scale must be > 0 (or None: off), got {logit_scale}")
         if dim % heads != 0:
             raise ValueError(f"attention heads={heads} does not divide its width dim={dim}")
         self.heads = heads
         self.compete = bool(compete)
         # [Lq, 1]: scales q of each query, i.e. its logits, shared by the heads.
         self.log_temperature = None if query_temperatures is None else nn.Parameter(torch.zeros(query_temperatures, 1))
+        # []: scales every logit (q), learned in log space.
+        self.log_logit_scale = None if logit_scale is None else nn.Parameter(torch.tensor(float(logit_scale)).log())
         self.to_q = nn.Linear(query_dim, dim)
         self.to_k = nn.Linear(context_dim, dim)
         self.to_v = nn.Linear(context_dim, dim)
@@ -99,6 +106,8 @@ class MultiHeadAttention(nn.Module):
         q, k, v = self._split(self.to_q(x)), self._split(self.to_k(context)), self._split(self.to_v(context))
         if self.log_temperature is not None:
             q = q * self.log_temperature.exp().to(q.dtype)  # [B, H, Lq, Dh] * [Lq, 1]
+        if self.log_logit_scale is not None:
+            q = q * self.log_logit_scale.exp().to(q.dtype)
         if bias is not None:
             bias = bias.to(q.dtype)  # under autocast q is bf16/fp16; SDPA kernels want the mask to match
         weights = None
@@ -148,13 +157,15 @@ class CrossAttentionBlock(nn.Module):
         residual: bool = True,
         compete: bool = False,
         query_temperatures: int | None = None,
+        logit_scale: float | None = None,
     ):
         super().__init__()
         self.residual = residual
         self.norm_query = nn.LayerNorm(query_dim)
         self.norm_context = nn.LayerNorm(context_dim)
         self.attn = MultiHeadAttention(query_dim=query_dim, context_dim=context_dim, heads=heads, dim=dim,
-                                       compete=compete, query_temperatures=query_temperatures)
+                                       compete=compete, query_temperatures=query_temperatures,
+                                       logit_scale=logit_scale)
         self.norm_mlp = nn.LayerNorm(query_dim)
         self.mlp = FeedForward(query_dim, mlp_ratio)
 

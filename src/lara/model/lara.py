@@ -16,8 +16,10 @@ azimuth_bias_kappa != 0 or azimuth_bias_learned, else None.
 Argument errors name the argument (e.g. `decoder_heads=3 does not divide query_dim=16`);
 lara.training.build translates them to the config keys the arguments come from.
 Geometry-free symmetry breaking (also off by default): latent_init="orthogonal",
-latent_competition (the latents compete for the tokens, slot-attention style) and
-latent_temperature (a learned temperature per latent in the input cross-attention).
+latent_competition (the latents compete for the tokens, slot-attention style),
+latent_temperature (a learned temperature per latent in the input cross-attention), and
+input_logit_scale / decoder_logit_scale (one learned scale of every logit of the input / decoder
+cross-attention, started at the given value: sharp attention from the first step).
 """
 
 from __future__ import annotations
@@ -82,6 +84,8 @@ class LaRa(nn.Module):
         latent_init: str = "normal",
         latent_competition: bool = False,
         latent_temperature: bool = False,
+        input_logit_scale: float | None = None,
+        decoder_logit_scale: float | None = None,
         num_cameras: int | None = None,
         image_size=None,
     ):
@@ -121,6 +125,7 @@ class LaRa(nn.Module):
             residual=True,
             compete=latent_competition,
             query_temperatures=num_latents if latent_temperature else None,
+            logit_scale=input_logit_scale,
         )
         self.self_blocks = nn.ModuleList(
             SelfAttentionBlock(dim=latent_dim, heads=self_heads, mlp_ratio=mlp_ratio) for _ in range(num_layers)
@@ -131,6 +136,7 @@ class LaRa(nn.Module):
             heads=decoder_heads,
             mlp_ratio=mlp_ratio,
             residual=residual_decoder,
+            logit_scale=decoder_logit_scale,
         )
         self.bev_cnn = BevDecoderCNN(in_channels=query_dim, num_outputs=num_outputs, width=bev_cnn_width)
 
