@@ -25,7 +25,7 @@ PAPER = ["experiment=paper_setting2_vis0", "data.dataroot=/nonexistent", "encode
 DISTINCT = ["experiment=tiny", "embed_dim=24", "latents.N=12", "latents.M=40", "latents.L=3", "latents.cross_heads=8",
             "latents.self_heads=5", "latents.mlp_ratio=2.0", "latents.init_std=0.5", "decoder.heads=4",
             "decoder.query_dim=36", "decoder.bev_cnn_width=6", "decoder.residual=true", "azimuth_bias.kappa=3.0",
-            "azimuth_bias.learned=true"]
+            "azimuth_bias.learned=true", "latents.logit_scale=7.0", "decoder.logit_scale=9.0"]
 
 
 def old_lara_arguments(cfg) -> dict:
@@ -39,6 +39,7 @@ def old_lara_arguments(cfg) -> dict:
         query_dim=int(dec.query_dim), query_downsample=int(dec.query_downsample),
         bev_cnn_width=int(dec.bev_cnn_width), azimuth_bias_kappa=float(az.kappa), azimuth_bias_learned=bool(az.learned),
         latent_init=str(lat.init), latent_competition=bool(lat.compete), latent_temperature=bool(lat.temperature),
+        input_logit_scale=lat.logit_scale, decoder_logit_scale=dec.logit_scale,
     )
 
 

@@ -13,7 +13,7 @@ parameters:
   seed:
     values: [0, 1]
   trainability:
-    values: [azimuth_curriculum, latent_competition, orthogonal_temperature, pretrained_encoder]
+    values: [azimuth_curriculum, latent_competition, orthogonal_temperature, pretrained_encoder, sharp_attention]
   input_emb:
     values: [rays, fourier]
 command:
