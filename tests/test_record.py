@@ -58,6 +58,9 @@ def test_result_neutral_keys_cover_their_sub_keys_and_never_count_as_changes():
     # A record made when a neutral key was still recorded compares equal.
     assert config_changes({"seed": 0, "logger.kind": "csv"}, {"seed": 0}) == []
     assert config_changes({"seed": 0}, {"seed": 1}) == ["seed: 0 -> 1"]
+    # an option added since, off (null): a point recorded before it existed is the same config
+    assert config_changes({"seed": 0}, {"seed": 0, "latents.logit_scale": None}) == []
+    assert config_changes({"seed": 0}, {"seed": 0, "latents.logit_scale": 8.0}) == ["latents.logit_scale: (unset) -> 8.0"]
 
 
 def test_atomic_json_leaves_no_temporary_file(tmp_path):

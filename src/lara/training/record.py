@@ -81,11 +81,15 @@ def config_changes(recorded: dict, current: dict) -> list[str]:
     """'key: old -> new' for every result-relevant key whose value differs between two result_config()s.
 
     Result-neutral keys are ignored on both sides, so a record made when the neutral list was
-    shorter still compares equal.
+    shorter still compares equal. A key missing on one side and null on the other is no change:
+    options added since are null when off (e.g. latents.logit_scale), so a finished sweep point
+    recorded before they existed is still the same config.
     """
     changes = []
     for key in sorted(set(recorded) | set(current)):
         if is_result_neutral(key):
+            continue
+        if recorded.get(key) is None and current.get(key) is None:
             continue
         old = repr(recorded[key]) if key in recorded else "(unset)"
         new = repr(current[key]) if key in current else "(unset)"
