@@ -20,7 +20,7 @@ from lara.model.lara import initial_latents
 from lara.training.build import build_datamodule, build_model, build_module
 
 CANDIDATES = ["azimuth_curriculum", "latent_competition", "orthogonal_temperature", "pretrained_encoder",
-              "sharp_attention"]
+              "sharp_attention", "azimuth_curriculum_logit_scale"]
 # A tiny pretraining: 2 + 1 samples, 2 steps of 4 images.
 TINY_PRETRAINING = ["encoder_pretraining.num_samples=2", "encoder_pretraining.eval_samples=1",
                     "encoder_pretraining.steps=2", "encoder_pretraining.batch_size=4",
@@ -77,8 +77,9 @@ def test_each_candidate_builds_and_takes_a_training_step(candidate, pretrained):
     # What the candidate is: nothing else of the CPU default changes, and no bias at evaluation
     # unless it is faded out.
     assert cfg.latents.init_std == 1.0 and cfg.decoder.residual is False
-    assert cfg.azimuth_bias.kappa == (16.0 if candidate == "azimuth_curriculum" else 0.0)
-    assert (cfg.azimuth_bias.fade_steps > 0) == (candidate == "azimuth_curriculum")
+    faded = candidate.startswith("azimuth_curriculum")
+    assert cfg.azimuth_bias.kappa == (16.0 if faded else 0.0)
+    assert (cfg.azimuth_bias.fade_steps > 0) == faded
 
 
 def test_the_candidates_are_off_by_default():

@@ -13,7 +13,7 @@ parameters:
   seed:
     values: [0, 1]
   trainability:
-    values: [azimuth_curriculum, latent_competition, orthogonal_temperature, pretrained_encoder, sharp_attention]
+    values: [azimuth_curriculum, latent_competition, orthogonal_temperature, pretrained_encoder, sharp_attention, azimuth_curriculum_logit_scale]
   input_emb:
     values: [rays, fourier]
 command:
