@@ -2,7 +2,7 @@
 
 import json
 
-from lara.analysis.curves import plot_curves, sweep_curves
+from lara.analysis.curves import curves_markdown, plot_curves, sweep_curves
 
 
 def fake_run(root, name, overrides, rows):
@@ -32,3 +32,22 @@ def test_no_csv_logs_gives_no_plot(tmp_path):
     d.mkdir()
     (d / "metrics.json").write_text(json.dumps({"status": "ok", "overrides": ["seed=0"]}))
     assert plot_curves(tmp_path, tmp_path / "curves.png") is None
+
+
+def test_curves_as_tables_mean_over_seeds_per_validation(tmp_path):
+    fake_run(tmp_path, "a0", ["trainability=paper", "seed=0"], [(99, 0.0), (199, 0.1)])
+    fake_run(tmp_path, "a1", ["trainability=paper", "seed=1"], [(99, 0.2), (199, 0.3)])
+    fake_run(tmp_path, "b0", ["trainability=all", "seed=0"], [(199, 0.5)])
+    md = curves_markdown(tmp_path)
+    iou, gap = md.split("`val/prob_gap`")
+    assert "| setting | 100 | 200 |" in iou  # logged at global step - 1
+    assert "| trainability=paper (n=2) | 0.100 | 0.200 |" in iou
+    assert "| trainability=all (n=1) | — | 0.500 |" in iou
+    assert "| trainability=paper (n=2) | 0.050 | 0.100 |" in gap
+
+
+def test_no_csv_logs_gives_no_curve_tables(tmp_path):
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / "metrics.json").write_text(json.dumps({"status": "ok", "overrides": ["seed=0"]}))
+    assert curves_markdown(tmp_path) == ""

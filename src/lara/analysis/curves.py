@@ -64,6 +64,36 @@ def step_matched(root, metric: str = "val/iou") -> tuple[int, dict[tuple, list[f
     return step, dict(values)
 
 
+def curves_markdown(root, metrics=CURVE_METRICS) -> str:
+    """The learning curves as tables, one per metric: a row per setting, a column per validation.
+
+    Each cell is the mean over seeds (their count in the row label). Lightning logs an epoch-end
+    validation at the index of the epoch's last training batch (global step - 1): the validation
+    after 500 training steps is logged at 499, and the columns say 500. Empty when no run has a
+    CSV log.
+    """
+    blocks = []
+    for metric in metrics:
+        curves = sweep_curves(root, metric)
+        if not curves:
+            continue
+        steps = sorted({s for by_step in curves.values() for s in by_step})
+        lines = [
+            f"`{metric}` after each validation (mean over seeds, from the runs' metrics.csv):",
+            "",
+            "| setting | " + " | ".join(f"{s + 1:,}" for s in steps) + " |",
+            "| --- | " + " | ".join("---:" for _ in steps) + " |",
+        ]
+        for label, by_step in sorted(curves.items()):
+            seeds = max(len(v) for v in by_step.values())
+            cells = [f"{np.mean(by_step[s]):.3f}" if s in by_step else "—" for s in steps]
+            lines.append(f"| {label} (n={seeds}) | " + " | ".join(cells) + " |")
+        blocks.append("\n".join(lines))
+    if not blocks:
+        return ""
+    return "### Learning curves\n\n" + "\n\n".join(blocks) + "\n"
+
+
 def plot_curves(root, out_png, metrics=CURVE_METRICS) -> Path | None:
     """One panel per metric, one line per setting (mean over seeds, band = min..max)."""
     import matplotlib

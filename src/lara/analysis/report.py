@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from lara.analysis.curves import plot_curves, step_matched
+from lara.analysis.curves import curves_markdown, plot_curves, step_matched
 from lara.analysis.docs_page import write_docs_page
 from lara.analysis.paper import PAPER_FINDINGS, PAPER_IOU
 from lara.analysis.runs import (
@@ -334,6 +334,9 @@ def write_report(root: str | Path, out_dir: str | Path | None = None, metric: st
         matched = step_matched(root, metric.split(".", 1)[1])
         if matched is not None:
             text += "\n" + step_matched_markdown(summary, *matched)
+    curves = curves_markdown(root)
+    if curves:
+        text += "\n" + curves
     markdown.write_text(text)
     page = None if docs_dir is None else write_docs_page(docs_dir, summary.name, runs, text, root)
 
