@@ -63,7 +63,8 @@ def test_cpu_sweeps_are_cpu_twins_without_a_clock(path):
         points *= len(values)
     assert f"{points} points" in path.read_text(), f"{path.name}: header must state its {points} points"
     if path.stem not in CPU_ONLY_SWEEPS:
-        paper_twin = path.with_name(path.stem.removesuffix("_cpu") + ".yaml")
+        # input_embeddings_cpu and input_embeddings_geometry_free_cpu are both twins of input_embeddings
+        paper_twin = path.with_name(path.stem.removesuffix("_cpu").removesuffix("_geometry_free") + ".yaml")
         assert paper_twin.exists()
 
 
@@ -272,3 +273,14 @@ def test_notebook_executes_on_the_tiny_sweep(tiny_sweep, tmp_path, monkeypatch):
     assert "fail_for_test" in outputs and "RuntimeError: fail_for_test" in outputs
     assert (tmp_path / "reports" / "tiny" / "report.png").exists()
     assert summarise(load_runs(tiny_sweep)).num_runs == 2
+
+
+@pytest.mark.parametrize("path", [p for p in CPU_SWEEPS if "_geometry_free" in p.stem], ids=lambda p: p.stem)
+def test_geometry_free_sweeps_leave_no_bias_at_evaluation(path):
+    """The tables of the geometry-free recipe: no azimuth prior at evaluation, in every point."""
+    grid = grid_of(path)
+    for point in ([f"{k}={v[0]}" for k, v in grid.items()], [f"{k}={v[-1]}" for k, v in grid.items()]):
+        cfg = compose_train([f"sweep={path.stem}", *point])
+        bias = cfg.azimuth_bias
+        assert bias.kappa == 0 or 0 < bias.fade_steps < cfg.trainer.max_steps, (path.name, point)
+        assert not bias.learned

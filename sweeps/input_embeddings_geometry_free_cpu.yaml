@@ -1,0 +1,22 @@
+# @package _global_
+# CPU twin of Table 2 (left) + PETR with the geometry-free CPU recipe (trainability=azimuth_curriculum_logit_scale,
+# docs/trainability.md): at evaluation no bias or prior carries calibration, so the only camera
+# geometry a model has comes through its input embedding. The azimuth-bias twin is input_embeddings_cpu.
+#   python src/train.py -m sweep=input_embeddings_geometry_free_cpu logger=csv    # 15 points, about 3.3 h on 2 cores (13 min each)
+#   python src/report.py multirun/input_embeddings_geometry_free_cpu --docs docs/results
+#   python src/rig_transfer.py sweep_dir=multirun/input_embeddings_geometry_free_cpu
+#   python src/attention.py sweep_dir=multirun/input_embeddings_geometry_free_cpu   # MSE on overlaps
+defaults:
+  - override /trainability: azimuth_curriculum_logit_scale
+sweep_name: input_embeddings_geometry_free_cpu
+# The recipe's full schedule: 3,000 steps, the bias gone after step 2,000.
+trainer:
+  max_steps: 3000
+
+hydra:
+  sweep:
+    dir: multirun/${sweep_name}
+  sweeper:
+    params:
+      seed: 0,1,2                 # first: every embedding of seed 0 finishes before seed 1 starts
+      input_emb: rays,rays_cam_idx_fourier,cam_idx_fourier,fourier,petr

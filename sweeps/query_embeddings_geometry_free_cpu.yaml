@@ -1,0 +1,18 @@
+# @package _global_
+# CPU twin of Table 2 (right) with the geometry-free CPU recipe (trainability=azimuth_curriculum_logit_scale,
+# docs/trainability.md). The azimuth-bias twin is query_embeddings_cpu.
+#   python src/train.py -m sweep=query_embeddings_geometry_free_cpu logger=csv    # 12 points, about 2.6 h on 2 cores (13 min each)
+#   python src/report.py multirun/query_embeddings_geometry_free_cpu --docs docs/results
+defaults:
+  - override /trainability: azimuth_curriculum_logit_scale
+sweep_name: query_embeddings_geometry_free_cpu
+trainer:
+  max_steps: 3000
+
+hydra:
+  sweep:
+    dir: multirun/${sweep_name}
+  sweeper:
+    params:
+      seed: 0,1,2
+      query: coords_radial,coords,fourier,learned
