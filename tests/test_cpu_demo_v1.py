@@ -177,8 +177,10 @@ def test_measured_sweep_resolves_as_when_measured(sweep):
     point, differences = FIRST_POINTS[sweep]
     expected = {**INPUT_EMBEDDINGS_CPU_FIRST_POINT, **differences}
     got = flat_config([f"sweep={sweep}", *point])
+    # An option added since, null (off) now, is the config that was measured (as record.config_changes).
     changed = {k: (expected.get(k, "(unset)"), got.get(k, "(unset)"))
-               for k in sorted(set(expected) | set(got)) if expected.get(k, "(unset)") != got.get(k, "(unset)")}
+               for k in sorted(set(expected) | set(got)) if expected.get(k, "(unset)") != got.get(k, "(unset)")
+               and not (expected.get(k) is None and got.get(k) is None)}
     assert not changed, f"sweep={sweep} no longer resolves as measured (key: (measured, now)): {changed}"
 
 
