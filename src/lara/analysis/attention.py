@@ -275,6 +275,7 @@ def overlap_table(results: dict, title: str, split: str = "val") -> str:
 
     from lara.analysis.paper import PAPER_MSE_ON_OVERLAPS as PAPER
     from lara.analysis.runs import Run, mean_std, setting_label, setting_sort_key, swept_keys
+
     keys = swept_keys([Run(Path(e["run"]), "ok", e["overrides"]) for e in results.values()])
     rows: dict = {}
     for entry in results.values():

@@ -123,19 +123,22 @@ class BevDataModule(L.LightningDataModule):
     def _loader(self, split: str, shuffle: bool, batch_size: int) -> DataLoader:
         dataset = self.dataset(split)
         if self.shuffle == "global_rng":
-            return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=self.num_workers,
-                              pin_memory=self.pin_memory, persistent_workers=self.num_workers > 0, drop_last=shuffle)
+            order = dict(shuffle=shuffle)
+        else:
+            order = dict(
+                sampler=EpochShuffle(dataset, self.shuffle_seed) if shuffle else None,
+                # the workers' base seed is drawn from this generator when an iterator is made, not from
+                # the global RNG: making a loader's iterator leaves the model's random draws (drop path) alone
+                generator=torch.Generator().manual_seed(self.shuffle_seed),
+            )
         return DataLoader(
             dataset,
             batch_size=batch_size,
-            sampler=EpochShuffle(dataset, self.shuffle_seed) if shuffle else None,
-            # the workers' base seed is drawn from this generator when an iterator is made, not from
-            # the global RNG: making a loader's iterator leaves the model's random draws (drop path) alone
-            generator=torch.Generator().manual_seed(self.shuffle_seed),
             num_workers=self.num_workers,
             pin_memory=self.pin_memory,
             persistent_workers=self.num_workers > 0,
             drop_last=shuffle,
+            **order,
         )
 
     def train_dataloader(self) -> DataLoader:
