@@ -1,15 +1,16 @@
 # @package _global_
-# CPU twin of Table 2 (left) + PETR with the geometry-free CPU recipe (trainability=azimuth_curriculum_logit_scale,
+# CPU twin of Table 2 (left) + PETR with the geometry-free CPU recipe (trainability=pretrained_encoder,
 # docs/trainability.md): at evaluation no bias or prior carries calibration, so the only camera
 # geometry a model has comes through its input embedding. The azimuth-bias twin is input_embeddings_cpu.
+#   python src/pretrain_encoder.py      # once: the recipe's pretrained encoder, about 2 min (cached)
 #   python src/train.py -m sweep=input_embeddings_geometry_free_cpu logger=csv    # 15 points, about 3.3 h on 2 cores (13 min each)
 #   python src/report.py multirun/input_embeddings_geometry_free_cpu --docs docs/results
 #   python src/rig_transfer.py sweep_dir=multirun/input_embeddings_geometry_free_cpu
 #   python src/attention.py sweep_dir=multirun/input_embeddings_geometry_free_cpu   # MSE on overlaps
 defaults:
-  - override /trainability: azimuth_curriculum_logit_scale
+  - override /trainability: pretrained_encoder
 sweep_name: input_embeddings_geometry_free_cpu
-# The recipe's full schedule: 3,000 steps, the bias gone after step 2,000.
+# The CPU demo's 3,000 steps, no bias at any step.
 trainer:
   max_steps: 3000
 

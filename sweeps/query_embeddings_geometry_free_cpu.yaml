@@ -1,10 +1,11 @@
 # @package _global_
-# CPU twin of Table 2 (right) with the geometry-free CPU recipe (trainability=azimuth_curriculum_logit_scale,
+# CPU twin of Table 2 (right) with the geometry-free CPU recipe (trainability=pretrained_encoder,
 # docs/trainability.md). The azimuth-bias twin is query_embeddings_cpu.
+#   python src/pretrain_encoder.py      # once: the recipe's pretrained encoder, about 2 min (cached)
 #   python src/train.py -m sweep=query_embeddings_geometry_free_cpu logger=csv    # 12 points, about 2.6 h on 2 cores (13 min each)
 #   python src/report.py multirun/query_embeddings_geometry_free_cpu --docs docs/results
 defaults:
-  - override /trainability: azimuth_curriculum_logit_scale
+  - override /trainability: pretrained_encoder
 sweep_name: query_embeddings_geometry_free_cpu
 trainer:
   max_steps: 3000

@@ -1,11 +1,12 @@
 # @package _global_
 # CPU twin of Fig. 3 (number of latents N) with the geometry-free CPU recipe
-# (trainability=azimuth_curriculum_logit_scale, docs/trainability.md), around the CPU demo's N = 128. The
+# (trainability=pretrained_encoder, docs/trainability.md), around the CPU demo's N = 128. The
 # azimuth-bias twin is sensitivity_N_cpu. N = 256 steps cost about 1.3x those of N = 128.
+#   python src/pretrain_encoder.py      # once: the recipe's pretrained encoder, about 2 min (cached)
 #   python src/train.py -m sweep=sensitivity_N_geometry_free_cpu logger=csv    # 9 points, about 2.2 h on 2 cores
 #   python src/report.py multirun/sensitivity_N_geometry_free_cpu --docs docs/results
 defaults:
-  - override /trainability: azimuth_curriculum_logit_scale
+  - override /trainability: pretrained_encoder
 sweep_name: sensitivity_N_geometry_free_cpu
 trainer:
   max_steps: 3000
