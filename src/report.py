@@ -1,5 +1,6 @@
-"""Sweep report: `python src/report.py multirun/<sweep> [--docs docs/results]` -> report.md, report.csv,
-report.png (and the sweep's page in docs/results/).
+"""Sweep report: `python src/report.py multirun/<sweep> [--docs docs/results] [--beside multirun/<other>]`
+-> report.md, report.csv, report.png (and the sweep's page in docs/results/; with --beside, another
+sweep of the same grid as a column beside ours).
 
 Reads only the runs' metrics.json files (see lara.analysis.report).
 """
@@ -20,9 +21,12 @@ def main(argv=None) -> None:
     parser.add_argument("--docs", default=None, metavar="DIR",
                         help="also write DIR/<sweep>.md: the report with its command, commit, date and machine "
                              "(e.g. --docs docs/results)")
+    parser.add_argument("--beside", action="append", default=[], metavar="MULTIRUN_DIR",
+                        help="another sweep of the same grid (e.g. multirun/input_embeddings_cpu beside "
+                             "multirun/input_embeddings_geometry_free_cpu): its column beside ours; repeatable")
     args = parser.parse_args(argv)
     result = write_report(args.multirun_dir, args.out, metric=args.metric, include_capped=args.include_capped,
-                          docs_dir=args.docs)
+                          docs_dir=args.docs, beside=args.beside)
     print(result["markdown"].read_text())
     for kind in ("markdown", "csv", "plot", "curves", "docs_page"):
         if result[kind] is not None:  # curves need logger=csv runs

@@ -208,3 +208,55 @@ def test_docs_page_says_how_and_where_the_table_was_made(embedding_sweep, tmp_pa
     dated = write_docs_page(tmp_path / "d2", "x", load_runs(embedding_sweep), "", embedding_sweep,
                             today=dt.date(2026, 12, 15))
     assert "- Date: 2026-12-15" in dated.read_text()
+
+
+def test_another_sweep_of_the_same_grid_stands_beside_ours(embedding_sweep, tmp_path):
+    """--beside: the azimuth-bias twin's column beside the geometry-free sweep's, matched by setting."""
+    twin = tmp_path / "multirun" / "input_embeddings_cpu"
+    write_run(twin, ["input_emb=rays", "seed=0", "logger=csv"], 0.18, sweep_name="input_embeddings_cpu")
+    write_run(twin, ["input_emb=rays", "seed=1", "logger=csv"], 0.20, sweep_name="input_embeddings_cpu")
+    write_run(twin, ["input_emb=fourier", "seed=0", "logger=csv"], 0.22, sweep_name="input_embeddings_cpu")
+    for run in twin.rglob("metrics.json"):
+        data = json.loads(run.read_text())
+        run.write_text(json.dumps({**data, "wall_time_s": 600.0}))
+    out = write_report(embedding_sweep, tmp_path / "out", docs_dir=tmp_path / "docs", beside=[twin])
+    text = out["markdown"].read_text()
+    assert "| input_emb | IoU (ours) | IoU vis>40% (ours) | runs | steps | failed | missing " \
+           "| IoU (input_embeddings_cpu) | runs (input_embeddings_cpu) | paper (nuScenes) |" in text
+    assert "| rays | 32.0 ± 2.8 | 34.0 ± 2.8 | 2 | 2,310–2,500 | 0 | 0 | 19.0 ± 1.4 | 2 | 35.4 |" in text
+    assert "| fourier | 20.0 | 22.0 | 1 | 2,500 | 1 | 0 | 22.0 | 1 | 30.5 |" in text
+    assert "| petr | — | — | 0 | — | 0 | 1 | — | 0 | 34.8 |" in text  # the twin has no petr
+    # The chart's second bar series is the twin's, in our row order (rays, fourier).
+    assert "    bar [32.0, 20.0]" in text and "    bar [19.0, 22.0]" in text
+    with out["csv"].open() as f:
+        rows = {r["input_emb"]: r for r in csv.DictReader(f)}
+    assert float(rows["rays"]["input_embeddings_cpu_iou_mean"]) == pytest.approx(19.0)
+    assert rows["petr"]["input_embeddings_cpu_runs"] == "0" and rows["petr"]["input_embeddings_cpu_iou_mean"] == ""
+    assert out["plot"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    page = out["docs_page"].read_text()
+    assert f"--docs {tmp_path / 'docs'} --beside {twin}`" in page
+    assert "- Beside it, `input_embeddings_cpu`: `python src/train.py -m sweep=input_embeddings_cpu logger=csv`; " \
+           "wall time 30 min in all (3 runs, 10.0-10.0 min each)" in page
+
+
+def test_a_sweep_of_another_grid_cannot_stand_beside(embedding_sweep, tmp_path):
+    other = tmp_path / "sensitivity_N"
+    for n in (64, 128):
+        write_run(other, [f"latents.N={n}", "seed=0"], 0.3, sweep_name="sensitivity_N")
+    with pytest.raises(ValueError, match=r"swept keys \['latents.N'\] are not those of input_embeddings \['input_emb'\]"):
+        write_report(embedding_sweep, tmp_path / "out", beside=[other])
+    with pytest.raises(ValueError, match="is the sweep input_embeddings itself"):
+        write_report(embedding_sweep, tmp_path / "out", beside=[embedding_sweep])
+    with pytest.raises(FileNotFoundError, match="nowhere"):
+        write_report(embedding_sweep, tmp_path / "out", beside=[tmp_path / "nowhere"])
+
+
+def test_a_numeric_sweep_beside_another_plots_two_curves(tmp_path):
+    ours, twin = tmp_path / "sensitivity_N_geometry_free_cpu", tmp_path / "sensitivity_N_cpu"
+    for root, base in ((ours, 0.1), (twin, 0.2)):
+        for n in (32, 128, 256):
+            write_run(root, [f"latents.N={n}", "seed=0"], base + n / 1000, sweep_name=root.name)
+    out = write_report(ours, beside=[twin])
+    text = out["markdown"].read_text()
+    assert "    line [13.2, 22.8, 35.6]" in text and "line = ours, sensitivity_N_cpu" in text
+    assert out["plot"].exists()

@@ -75,16 +75,21 @@ def wall_time(runs: list[Run]) -> str:
 
 
 def write_docs_page(docs_dir: str | Path, name: str, runs: list[Run], report_markdown: str, sweep_dir: Path,
-                    today: dt.date | None = None) -> Path:
-    """docs_dir/<name>.md: a header (command, wall time, commit, date, machine) and the report."""
+                    today: dt.date | None = None, beside: list[tuple[str, Path, list[Run]]] = ()) -> Path:
+    """docs_dir/<name>.md: a header (command, wall time, commit, date, machine) and the report;
+    `beside` = (name, dir, runs) of each sweep whose column the report carries, with its own
+    command and wall time."""
     docs_dir = Path(docs_dir)
     docs_dir.mkdir(parents=True, exist_ok=True)
     today = today or dt.date.today()
+    beside_args = "".join(f" --beside {root}" for _, root, _ in beside)
     header = [
         f"# {name}",
         "",
-        f"- Command: `{sweep_command(name, runs)}`, then `python src/report.py {sweep_dir} --docs {docs_dir}`",
+        f"- Command: `{sweep_command(name, runs)}`, then `python src/report.py {sweep_dir} --docs {docs_dir}{beside_args}`",
         f"- Wall time: {wall_time(runs)}",
+        *(f"- Beside it, `{other}`: `{sweep_command(other, other_runs)}`; wall time {wall_time(other_runs)}"
+          for other, _, other_runs in beside),
         f"- Commit: `{git_commit()}`",
         f"- Date: {today.isoformat()}",
         f"- Machine: {machine()}",

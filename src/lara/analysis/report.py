@@ -8,7 +8,8 @@ and points that never wrote a result are counted so a broken sweep is visible, n
 
 IoUs are stored as fractions and reported in percent, like the paper. The paper's nuScenes
 numbers sit in `PAPER_IOU`, keyed by (swept key, value), so the CPU-scale twin of a sweep gets
-the same column as its paper-scale original.
+the same column as its paper-scale original. Other sweeps of the same grid (`--beside`, e.g. the
+azimuth-bias twin of a geometry-free sweep) get a column each, matched by setting.
 """
 
 from __future__ import annotations
@@ -74,6 +75,19 @@ class Row:
 
 
 @dataclass
+class Beside:
+    """Another sweep over the same swept keys, shown as a column beside ours (matched by setting)."""
+
+    name: str
+    root: Path
+    values: dict[tuple, list[float]]  # setting -> the metric (in %) of each of its counted runs
+    runs: list[Run]
+
+    def of(self, row: Row) -> list[float]:
+        return self.values.get(row.setting, [])
+
+
+@dataclass
 class Summary:
     name: str
     metric: str
@@ -84,6 +98,7 @@ class Summary:
     num_runs: int
     capped: list[Run] = field(default_factory=list)  # stopped by max_minutes
     include_capped: bool = False  # whether the capped runs are in the means
+    beside: list[Beside] = field(default_factory=list)  # other sweeps' columns (beside_sweep)
 
     @property
     def key_label(self) -> str:
@@ -150,22 +165,39 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
     )
 
 
+def beside_sweep(root: str | Path, summary: Summary, include_capped: bool = False) -> Beside:
+    """The sweep under `root` as a column beside `summary`: same metric, same swept keys."""
+    root = Path(root)
+    runs = load_runs(root)
+    other = summarise(runs, metric=summary.metric, name=sweep_name(runs, root), include_capped=include_capped)
+    if other.keys != summary.keys:
+        raise ValueError(f"--beside {root}: its swept keys {other.keys} are not those of {summary.name} "
+                         f"{summary.keys}: only a sweep of the same grid can stand beside it")
+    if other.name == summary.name:
+        raise ValueError(f"--beside {root}: it is the sweep {summary.name} itself")
+    return Beside(other.name, root, {row.setting: row.values for row in other.rows}, runs)
+
+
 def to_markdown(summary: Summary) -> str:
     """The paper-style table: ours (mean ± std over seeds) beside the paper's nuScenes number."""
     head = summary.key_label
+    beside_head = "".join(f" IoU ({b.name}) | runs ({b.name}) |" for b in summary.beside)
     lines = [
         f"## {summary.name}",
         "",
         f"Metric: `{summary.metric}` in %, mean ± std over seeds; {summary.num_runs} runs in total.",
+        *([f"Beside it: {', '.join(f'`{b.name}`' for b in summary.beside)} (the same metric, same settings)."]
+          if summary.beside else []),
         "",
-        f"| {head} | IoU (ours) | IoU vis>40% (ours) | runs | steps | failed | missing | paper (nuScenes) |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        f"| {head} | IoU (ours) | IoU vis>40% (ours) | runs | steps | failed | missing |{beside_head} paper (nuScenes) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |" + " ---: | ---: |" * len(summary.beside) + " ---: |",
     ]
     for row in summary.rows:
         paper = f"{row.paper:.1f}" if row.paper is not None else "—"
+        beside = "".join(f" {format_pm(b.of(row))} | {len(b.of(row))} |" for b in summary.beside)
         lines.append(
             f"| {row.label} | {format_pm(row.values)} | {format_pm(row.secondary)} | {row.n_ok} | {row.steps_label} | {row.n_failed} "
-            f"| {row.n_missing} | {paper} |"
+            f"| {row.n_missing} |{beside} {paper} |"
         )
     notes = [PAPER_FINDINGS[k] for k in summary.keys if k in PAPER_FINDINGS]
     if notes:
@@ -210,9 +242,15 @@ def to_mermaid(summary: Summary) -> str:
     ours = ", ".join(f"{r.mean:.1f}" for r in rows)
     paper = [r.paper for r in rows]
     with_paper = all(p is not None for p in paper)
-    top = max([r.mean for r in rows] + ([p for p in paper if p is not None] if with_paper else []))
+    # A beside sweep is drawn only when it has every row (a series cannot skip a point).
+    beside = [b for b in summary.beside if all(b.of(r) for r in rows)]
+    beside_means = [[mean_std(b.of(r))[0] for r in rows] for b in beside]
+    top = max([r.mean for r in rows] + ([p for p in paper if p is not None] if with_paper else [])
+              + [m for means in beside_means for m in means])
     numeric = is_numeric(summary)
-    series = "line = ours (mean over seeds)" if numeric else "bars = ours (mean over seeds)"
+    kind = "line" if numeric else "bars"
+    names = ", ".join(["ours", *(b.name for b in beside)])
+    series = f"{kind} = {names} (mean over seeds, in that order)" if beside else f"{kind} = ours (mean over seeds)"
     if with_paper:
         series += ", line = paper (nuScenes)"
     lines = [
@@ -222,6 +260,7 @@ def to_mermaid(summary: Summary) -> str:
         f'    x-axis "{summary.key_label}" [{labels}]',
         f'    y-axis "{summary.metric} (%)" 0 --> {10 * math.ceil(top / 10 + 0.25):.0f}',
         f"    {'line' if numeric else 'bar'} [{ours}]",
+        *(f"    {'line' if numeric else 'bar'} [{', '.join(f'{m:.1f}' for m in means)}]" for means in beside_means),
     ]
     if with_paper:
         lines.append(f"    line [{', '.join(f'{p:.1f}' for p in paper)}]")
@@ -249,7 +288,8 @@ def step_matched_markdown(summary: Summary, step: int, values: dict[tuple, list[
 def write_csv(summary: Summary, path: str | Path) -> Path:
     path = Path(path)
     columns = [*(summary.keys or ["setting"]), "iou_mean", "iou_std", "iou_vis40_mean", "iou_vis40_std",
-               "runs", "steps_min", "steps_max", "failed", "missing", "paper_iou"]
+               "runs", "steps_min", "steps_max", "failed", "missing", "paper_iou",
+               *(f"{b.name}_{c}" for b in summary.beside for c in ("iou_mean", "iou_std", "runs"))]
     with path.open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(columns)
@@ -259,12 +299,19 @@ def write_csv(summary: Summary, path: str | Path) -> Path:
                 _fmt(row.mean), _fmt(row.std), *(_fmt(x) for x in mean_std(row.secondary)),
                 row.n_ok, min(row.steps, default=""), max(row.steps, default=""), row.n_failed, row.n_missing,
                 "" if row.paper is None else row.paper,
+                *(x for b in summary.beside for x in (*(_fmt(v) for v in mean_std(b.of(row))), len(b.of(row)))),
             ])
     return path
 
 
 def _fmt(x: float) -> str:
     return "" if math.isnan(x) else f"{x:.3f}"
+
+
+def _mean_and_std(values: list[float]) -> tuple[float, float]:
+    """Mean and sample std for an error bar (std 0 for a single run)."""
+    mean, std = mean_std(values)
+    return mean, 0.0 if math.isnan(std) else std
 
 
 def is_numeric(summary: Summary) -> bool:
@@ -290,24 +337,35 @@ def plot(summary: Summary, path: str | Path) -> Path:
             ax.set_xscale("log", base=2)  # N = 64..512 spreads evenly on a log axis
         ax.set_xticks(xs, [r.setting[0][1] for r in rows])
         ax.set_xlabel(summary.keys[0])
+        for b in summary.beside:
+            pts = [(float(r.setting[0][1]), *_mean_and_std(b.of(r))) for r in summary.rows if b.of(r)]
+            ax.errorbar([x for x, _, _ in pts], [m for _, m, _ in pts], yerr=[s for *_, s in pts],
+                        marker="s", capsize=4, linestyle="--", label=f"{b.name} (mean ± std)")
     else:
         labels = [r.label for r in summary.rows]
         idx = {r.label: i for i, r in enumerate(summary.rows)}
         has_paper = any(r.paper is not None for r in summary.rows)
-        width = 0.4 if has_paper else 0.6
-        shift = width / 2 if has_paper else 0.0
-        ax.bar([idx[r.label] - shift for r in rows], [r.mean for r in rows], width, yerr=std, capsize=4,
+        # Bars side by side in each setting: ours, each beside sweep, the paper.
+        n_series = 1 + len(summary.beside) + has_paper
+        width = 0.8 / n_series if n_series > 1 else 0.6
+        offsets = [(k - (n_series - 1) / 2) * width for k in range(n_series)]
+        ax.bar([idx[r.label] + offsets[0] for r in rows], [r.mean for r in rows], width, yerr=std, capsize=4,
                label="ours (mean ± std)")
+        for k, b in enumerate(summary.beside, start=1):
+            pts = [(idx[r.label], *_mean_and_std(b.of(r))) for r in summary.rows if b.of(r)]
+            ax.bar([i + offsets[k] for i, _, _ in pts], [m for _, m, _ in pts], width,
+                   yerr=[s for *_, s in pts], capsize=4, label=f"{b.name} (mean ± std)")
         if has_paper:
             paper = [(i, r.paper) for i, r in enumerate(summary.rows) if r.paper is not None]
-            ax.bar([i + shift for i, _ in paper], [p for _, p in paper], width, color="0.7",
+            ax.bar([i + offsets[-1] for i, _ in paper], [p for _, p in paper], width, color="0.7",
                    label="paper (nuScenes)")
         ax.set_xticks(range(len(labels)), labels, rotation=20, ha="right")
         ax.set_xlabel(summary.key_label)
     ax.set_ylabel(f"{summary.metric} (%)")
     ax.set_title(summary.name)
     ax.grid(alpha=0.3)
-    top = max([r.mean + s for r, s in zip(rows, std)] + [r.paper or 0.0 for r in summary.rows] + [1.0])
+    beside_tops = [sum(_mean_and_std(b.of(r))) for b in summary.beside for r in summary.rows if b.of(r)]
+    top = max([r.mean + s for r, s in zip(rows, std)] + [r.paper or 0.0 for r in summary.rows] + beside_tops + [1.0])
     if not is_numeric(summary):
         ax.set_ylim(0, 1.25 * top)  # headroom so the legend does not cover the bars
     ax.legend(fontsize=8, loc="upper right")
@@ -318,12 +376,15 @@ def plot(summary: Summary, path: str | Path) -> Path:
 
 
 def write_report(root: str | Path, out_dir: str | Path | None = None, metric: str = DEFAULT_METRIC,
-                 include_capped: bool = False, docs_dir: str | Path | None = None) -> dict:
+                 include_capped: bool = False, docs_dir: str | Path | None = None,
+                 beside: list[str | Path] = ()) -> dict:
     """Table and Mermaid chart (report.md), table (report.csv) and plot (report.png) of a sweep;
-    with `docs_dir`, also its page docs_dir/<sweep>.md (lara.analysis.docs_page)."""
+    with `docs_dir`, also its page docs_dir/<sweep>.md (lara.analysis.docs_page); each sweep dir in
+    `beside` (same swept keys) adds its column."""
     root = Path(root)
     runs = load_runs(root)
     summary = summarise(runs, metric=metric, name=sweep_name(runs, root), include_capped=include_capped)
+    summary.beside = [beside_sweep(other, summary, include_capped=include_capped) for other in beside]
     out = Path(out_dir) if out_dir is not None else root
     out.mkdir(parents=True, exist_ok=True)
     markdown = out / "report.md"
@@ -338,7 +399,8 @@ def write_report(root: str | Path, out_dir: str | Path | None = None, metric: st
     if curves:
         text += "\n" + curves
     markdown.write_text(text)
-    page = None if docs_dir is None else write_docs_page(docs_dir, summary.name, runs, text, root)
+    page = None if docs_dir is None else write_docs_page(docs_dir, summary.name, runs, text, root,
+                                                         beside=[(b.name, b.root, b.runs) for b in summary.beside])
 
     return {
         "summary": summary,
