@@ -248,7 +248,8 @@ def test_a_sweep_of_another_grid_cannot_stand_beside(embedding_sweep, tmp_path):
     other = tmp_path / "sensitivity_N"
     for n in (64, 128):
         write_run(other, [f"latents.N={n}", "seed=0"], 0.3, sweep_name="sensitivity_N")
-    with pytest.raises(ValueError, match=r"swept keys \['latents.N'\] are not those of input_embeddings \['input_emb'\]"):
+    with pytest.raises(ValueError, match=r"sensitivity_N sweeps \['latents.N'\], runs without \['input_emb'\]; "
+                                         r"input_embeddings sweeps \['input_emb'\]"):
         write_report(embedding_sweep, tmp_path / "out", beside=[other])
     with pytest.raises(ValueError, match="is the sweep input_embeddings itself"):
         write_report(embedding_sweep, tmp_path / "out", beside=[embedding_sweep])

@@ -111,8 +111,9 @@ def sweep_name(runs: list[Run], root: Path) -> str:
     return names.pop() if len(names) == 1 else root.name
 
 
-def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep", include_capped: bool = False) -> Summary:
-    """Group runs by their swept-key values and average the metric (in %) over seeds.
+def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep", include_capped: bool = False,
+              keys: list[str] | None = None) -> Summary:
+    """Group runs by their swept-key values (or by `keys`) and average the metric (in %) over seeds.
 
     Runs stopped by max_minutes (status capped) did not train their schedule: they stay out of
     the means unless `include_capped`, and the report says how many it left out.
@@ -120,7 +121,7 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
     counted = ("ok", "capped") if include_capped else ("ok",)
     if not runs:
         raise ValueError(f"sweep {name!r}: no runs found (no metrics.json and no .hydra dirs)")
-    keys = swept_keys(runs)
+    keys = swept_keys(runs) if keys is None else keys
     secondary = metric.rsplit("/", 1)[0] + "/iou_vis40" if metric.endswith("/iou") else None
     groups: dict[tuple, list[Run]] = {}
     for run in runs:
@@ -169,12 +170,18 @@ def beside_sweep(root: str | Path, summary: Summary, include_capped: bool = Fals
     """The sweep under `root` as a column beside `summary`: same metric, same swept keys."""
     root = Path(root)
     runs = load_runs(root)
-    other = summarise(runs, metric=summary.metric, name=sweep_name(runs, root), include_capped=include_capped)
-    if other.keys != summary.keys:
-        raise ValueError(f"--beside {root}: its swept keys {other.keys} are not those of {summary.name} "
-                         f"{summary.keys}: only a sweep of the same grid can stand beside it")
-    if other.name == summary.name:
+    name = sweep_name(runs, root)
+    if name == summary.name:
         raise ValueError(f"--beside {root}: it is the sweep {summary.name} itself")
+    # Its settings must be ours: it sweeps no key we do not (one finished setting sweeps none),
+    # and every run names each of our keys.
+    extra = [k for k in swept_keys(runs) if k not in summary.keys]
+    unnamed = sorted({k for r in runs for k in summary.keys if k not in r.overrides})
+    if extra or unnamed:
+        raise ValueError(f"--beside {root}: {name} sweeps {swept_keys(runs)}"
+                         + (f", runs without {unnamed}" if unnamed else "")
+                         + f"; {summary.name} sweeps {summary.keys}: only a sweep of the same grid can stand beside it")
+    other = summarise(runs, metric=summary.metric, name=name, include_capped=include_capped, keys=summary.keys)
     return Beside(other.name, root, {row.setting: row.values for row in other.rows}, runs)
 
 
