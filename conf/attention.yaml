@@ -22,6 +22,7 @@ data_updates: {}           # keys merged into the checkpoint's data config, e.g.
 batch_size: null           # null = the data config's val_batch_size
 device: cpu                # cpu | cuda
 progress: true
+docs_dir: null            # with sweep_dir: also write <docs_dir>/<sweep>_attention.md (e.g. docs/results)
 
 hydra:
   run:

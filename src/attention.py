@@ -2,7 +2,8 @@
 
 Writes attention.json (the MSE on overlaps) and, per plotted sample, the reprojection and polar
 plots into the Hydra output dir; `sweep_dir=multirun/<sweep>` instead studies every finished run
-of the sweep and writes <sweep_dir>/attention/attention.md, one MSE table (mean ± std over seeds).
+of the sweep and writes <sweep_dir>/attention/attention.md, one MSE table (mean ± std over seeds),
+and with docs_dir=docs/results also docs/results/<sweep>_attention.md (command, wall time, machine).
 See lara.evaluation.attention_study and docs/attention.md.
 """
 
@@ -34,9 +35,18 @@ def main(cfg: DictConfig):
     )
     if cfg.sweep_dir is not None:
         result = attention_over_sweep(cfg.sweep_dir, checkpoint=cfg.checkpoint, progress=cfg.progress, **study)
-        print(result["markdown"].read_text())
+        markdown = result["markdown"].read_text()
+        print(markdown)
         print(f"written to {result['markdown']}")
+        if cfg.docs_dir is not None:
+            from lara.analysis.docs_page import write_study_page
+
+            page = write_study_page(cfg.docs_dir, cfg.sweep_dir, "attention", "attention.py",
+                                    list(HydraConfig.get().overrides.task), list(result["results"].values()), markdown)
+            print(f"docs page: {page}")
         return
+    if cfg.docs_dir is not None:
+        raise SystemExit("attention.py: docs_dir= writes the page of a sweep's study: give sweep_dir=, not ckpt_path=")
     out_dir = HydraConfig.get().runtime.output_dir
     record = attention_study(cfg.ckpt_path, out_dir, progress=cfg.progress, **study)
     mse = record["mse_on_overlaps"]

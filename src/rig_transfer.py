@@ -1,7 +1,8 @@
 """Rig transfer: `python src/rig_transfer.py sweep_dir=multirun/<sweep>` evaluates every finished
 run of a sweep on changed camera rigs (conf/rig_transfer.yaml) and writes one table.
 
-Output: <sweep_dir>/rig_transfer/ (results.json, rig_transfer.md, .csv, .png); see
+Output: <sweep_dir>/rig_transfer/ (results.json, rig_transfer.md, .csv, .png; with docs_dir=docs/results
+also docs/results/<sweep>_rig_transfer.md); see
 lara.evaluation.rig_transfer. Re-running resumes: finished evaluations are not repeated.
 """
 
@@ -24,9 +25,18 @@ def main(cfg: DictConfig):
         noise_seed=cfg.noise_seed,
         progress=cfg.progress,
     )
-    print(result["markdown"].read_text())
+    markdown = result["markdown"].read_text()
+    print(markdown)
     for kind in ("markdown", "csv", "plot"):
         print(f"{kind}: {result[kind]}")
+    if cfg.docs_dir is not None:
+        from hydra.core.hydra_config import HydraConfig
+
+        from lara.analysis.docs_page import write_study_page
+
+        page = write_study_page(cfg.docs_dir, cfg.sweep_dir, "rig_transfer", "rig_transfer.py",
+                                list(HydraConfig.get().overrides.task), list(result["results"].values()), markdown)
+        print(f"docs page: {page}")
 
 
 if __name__ == "__main__":

@@ -326,7 +326,7 @@ def tiny_attention_sweep(tmp_path_factory):
 @pytest.mark.slow  # a four-point multirun sweep in a subprocess
 def test_sweep_study_tables_every_run_and_resumes(tiny_attention_sweep, monkeypatch):
     root = tiny_attention_sweep
-    proc = run_cli(["sweep_dir=sw", "num_plot_samples=0", "progress=false"], root, script="attention.py")
+    proc = run_cli(["sweep_dir=sw", "num_plot_samples=0", "progress=false", "docs_dir=docs"], root, script="attention.py")
     out = root / "sw" / "attention"
     results = json.loads((out / "results.json").read_text())
     assert len(results) == 4 and all(e["status"] == "ok" for e in results.values())
@@ -339,6 +339,10 @@ def test_sweep_study_tables_every_run_and_resumes(tiny_attention_sweep, monkeypa
     rays = sorted(e["mse_on_overlaps"] for e in results.values() if e["input_emb"] == "rays")
     row = next(line for line in md.splitlines() if line.startswith("| rays |"))
     assert f"{np.mean(rays):.4f} ± {np.std(rays, ddof=1):.4f}" in row and "0.0068" in row
+    page = (root / "docs" / "sw_attention.md").read_text()
+    assert "- Command: `python src/attention.py sweep_dir=sw num_plot_samples=0 progress=false docs_dir=docs`" in page
+    assert "(4 evaluations)" in page and "- The checkpoints: `python src/train.py -m sweep=sw" in page
+    assert page.endswith(md)
 
     calls = []
     monkeypatch.setattr(study_module, "attention_study", lambda *a, **k: calls.append(a) or {
@@ -354,6 +358,8 @@ def test_the_cli_wants_one_checkpoint_or_one_sweep(tmp_path):
         proc = run_cli(args, tmp_path, script="attention.py", check=False)
         assert proc.returncode != 0
         assert "give exactly one of ckpt_path=<file.ckpt> and sweep_dir=<multirun dir>" in proc.stderr
+    proc = run_cli(["ckpt_path=a.ckpt", "docs_dir=docs"], tmp_path, script="attention.py", check=False)
+    assert proc.returncode != 0 and "docs_dir= writes the page of a sweep's study: give sweep_dir=" in proc.stderr
     with pytest.raises(ValueError, match="sweep_dir: .* has no finished"):
         (tmp_path / "empty").mkdir()
         attention_over_sweep(tmp_path / "empty")

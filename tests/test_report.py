@@ -266,3 +266,17 @@ def test_a_numeric_sweep_beside_another_plots_two_curves(tmp_path):
     text = out["markdown"].read_text()
     assert "    line [13.2, 22.8, 35.6]" in text and "line = ours, sensitivity_N_cpu" in text
     assert out["plot"].exists()
+
+
+def test_a_study_page_sums_its_evaluations_and_names_the_checkpoints(embedding_sweep, tmp_path):
+    from lara.analysis.docs_page import write_study_page
+
+    entries = [{"wall_time_s": 60.0}, {"wall_time_s": 30.0}, {"status": "ok"}]  # the last from before timing
+    page = write_study_page(tmp_path / "docs", embedding_sweep, "rig_transfer", "rig_transfer.py",
+                            [f"sweep_dir={embedding_sweep}", "docs_dir=docs"], entries, "| table |\n")
+    text = page.read_text()
+    assert page.name == "input_embeddings_rig_transfer.md" and text.startswith("# input_embeddings: rig transfer\n")
+    assert f"- Command: `python src/rig_transfer.py sweep_dir={embedding_sweep} docs_dir=docs`" in text
+    assert "- Wall time: 1.5 min (2 evaluations); 1 evaluation(s) made before times were recorded" in text
+    assert "- The checkpoints: `python src/train.py -m sweep=input_embeddings`" in text
+    assert re.search(r"- Commit: `[0-9a-f]{40}", text) and text.endswith("| table |\n")

@@ -130,10 +130,14 @@ def run_record(root, input_emb: str) -> dict:
 @pytest.mark.slow  # a multirun sweep in a subprocess
 def test_rig_transfer_table_over_a_sweep(tiny_sweep):
     root = tiny_sweep
-    run_cli(["sweep_dir=sw", "progress=false"], root, script="rig_transfer.py")
+    run_cli(["sweep_dir=sw", "progress=false", "docs_dir=docs"], root, script="rig_transfer.py")
     out = root / "sw" / "rig_transfer"
     results = json.loads((out / "results.json").read_text())
     assert len(results) == 2 * 5  # 2 runs x the 5 default conditions
+    assert all(e["wall_time_s"] > 0 for e in results.values())
+    page = (root / "docs" / "sw_rig_transfer.md").read_text()
+    assert "- Command: `python src/rig_transfer.py sweep_dir=sw progress=false docs_dir=docs`" in page
+    assert "(10 evaluations)" in page and page.endswith((out / "rig_transfer.md").read_text())
     by = {(e["overrides"]["input_emb"], e["condition"]["name"]): e for e in results.values()}
     for emb in ("rays", "cam_idx"):
         # the nominal evaluation repeats the run's own test of its best checkpoint

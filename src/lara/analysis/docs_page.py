@@ -1,8 +1,11 @@
-"""A sweep's page in docs/results/: its report with the command, the commit, the date and the machine.
+"""Measured pages in docs/results/: a tool's markdown with the command, the wall time, the commit,
+the date and the machine.
 
-`python src/report.py multirun/<sweep> --docs docs/results` writes docs/results/<sweep>.md, so
-a measured table in the docs always says how it was made and on what. Reads only the runs'
-records (lara.analysis.runs) and the report's markdown.
+`python src/report.py multirun/<sweep> --docs docs/results` writes docs/results/<sweep>.md, and
+`src/attention.py` / `src/rig_transfer.py` with `sweep_dir=... docs_dir=docs/results` write
+docs/results/<sweep>_attention.md / <sweep>_rig_transfer.md, so a measured table in the docs
+always says how it was made and on what. Reads only the runs' records (lara.analysis.runs) and
+the tools' markdown.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import platform
 import subprocess
 from pathlib import Path
 
-from lara.analysis.runs import Run, parse_overrides
+from lara.analysis.runs import Run, load_runs, parse_overrides
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -74,29 +77,58 @@ def wall_time(runs: list[Run]) -> str:
     return f"{sum(times) / 60:.0f} min in all ({len(times)} runs, {min(times) / 60:.1f}-{max(times) / 60:.1f} min each)"
 
 
+def write_page(path: str | Path, title: str, header: list[str], body: str, written_by: str,
+               today: dt.date | None = None) -> Path:
+    """A measured page in docs/: `# title`, the header lines (command, wall time, ...), the commit,
+    date and machine, which tool wrote it, then the body (the tool's markdown, unchanged)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    today = today or dt.date.today()
+    lines = [
+        f"# {title}",
+        "",
+        *header,
+        f"- Commit: `{git_commit()}`",
+        f"- Date: {today.isoformat()}",
+        f"- Machine: {machine()}",
+        "",
+        f"Written by `{written_by}`; edit the code that measures, not this page.",
+        "",
+    ]
+    path.write_text("\n".join(lines) + body)
+    return path
+
+
 def write_docs_page(docs_dir: str | Path, name: str, runs: list[Run], report_markdown: str, sweep_dir: Path,
                     today: dt.date | None = None, beside: list[tuple[str, Path, list[Run]]] = ()) -> Path:
     """docs_dir/<name>.md: a header (command, wall time, commit, date, machine) and the report;
     `beside` = (name, dir, runs) of each sweep whose column the report carries, with its own
     command and wall time."""
-    docs_dir = Path(docs_dir)
-    docs_dir.mkdir(parents=True, exist_ok=True)
-    today = today or dt.date.today()
     beside_args = "".join(f" --beside {root}" for _, root, _ in beside)
     header = [
-        f"# {name}",
-        "",
         f"- Command: `{sweep_command(name, runs)}`, then `python src/report.py {sweep_dir} --docs {docs_dir}{beside_args}`",
         f"- Wall time: {wall_time(runs)}",
         *(f"- Beside it, `{other}`: `{sweep_command(other, other_runs)}`; wall time {wall_time(other_runs)}"
           for other, _, other_runs in beside),
-        f"- Commit: `{git_commit()}`",
-        f"- Date: {today.isoformat()}",
-        f"- Machine: {machine()}",
-        "",
-        "Written by `src/report.py --docs`; edit the sweep or the report code, not this page.",
-        "",
     ]
-    path = docs_dir / f"{name}.md"
-    path.write_text("\n".join(header) + report_markdown)
-    return path
+    return write_page(Path(docs_dir) / f"{name}.md", name, header, report_markdown, "src/report.py --docs", today)
+
+
+def write_study_page(docs_dir: str | Path, sweep_dir: str | Path, kind: str, script: str, overrides: list[str],
+                     entries: list[dict], markdown: str) -> Path:
+    """docs_dir/<sweep>_<kind>.md for a study of a sweep's checkpoints (src/attention.py,
+    src/rig_transfer.py with docs_dir=...): its command, the summed wall time of its entries, the
+    sweep's own training command, and the study's markdown."""
+    name = Path(sweep_dir).name
+    times = [e["wall_time_s"] for e in entries if e.get("wall_time_s") is not None]
+    untimed = len(entries) - len(times)
+    wall = f"{sum(times) / 60:.1f} min ({len(times)} evaluations)" if times else "not recorded"
+    if untimed:
+        wall += f"; {untimed} evaluation(s) made before times were recorded"
+    header = [
+        f"- Command: `python src/{script} {' '.join(overrides)}`",
+        f"- Wall time: {wall}",
+        f"- The checkpoints: `{sweep_command(name, load_runs(sweep_dir))}`",
+    ]
+    return write_page(Path(docs_dir) / f"{name}_{kind}.md", f"{name}: {kind.replace('_', ' ')}", header, markdown,
+                      f"src/{script} docs_dir=...")

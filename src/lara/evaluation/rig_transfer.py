@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import time
 import traceback
 from pathlib import Path
 
@@ -92,6 +93,7 @@ def _evaluate_one(run, cond, results, results_path, *, sweep_dir, trainer_cfg, s
     done = results.get(key)
     if done and done["status"] in ("ok", "n/a") and all(done.get(k) == v for k, v in entry.items()):
         return  # finished with the same checkpoint and condition
+    start = time.perf_counter()
     try:
         values = evaluate_checkpoint(
             ckpt,
@@ -109,6 +111,7 @@ def _evaluate_one(run, cond, results, results_path, *, sweep_dir, trainer_cfg, s
         entry.update(status="n/a", reason=str(err))
     except Exception as err:  # recorded, and the other evaluations go on
         entry.update(status="failed", reason=f"{type(err).__name__}: {err}", traceback=traceback.format_exc())
+    entry["wall_time_s"] = time.perf_counter() - start
     results[key] = entry
     write_json(results_path, results)
 
