@@ -3,10 +3,10 @@
 # docs/trainability.md): at evaluation no bias or prior carries calibration, so the only camera
 # geometry a model has comes through its input embedding. The azimuth-bias twin is input_embeddings_cpu.
 #   python src/pretrain_encoder.py      # once: the recipe's pretrained encoder, about 2 min (cached)
-#   python src/train.py -m sweep=input_embeddings_geometry_free_cpu logger=csv    # 15 points, about 3.3 h on 2 cores (13 min each)
+#   python src/train.py -m sweep=input_embeddings_geometry_free_cpu logger=csv    # 15 points, about 2 h 35 min on 2 cores (measured: 10 min a point, two at a time)
 #   python src/report.py multirun/input_embeddings_geometry_free_cpu --docs docs/results
-#   python src/rig_transfer.py sweep_dir=multirun/input_embeddings_geometry_free_cpu
-#   python src/attention.py sweep_dir=multirun/input_embeddings_geometry_free_cpu   # MSE on overlaps
+#   python src/rig_transfer.py sweep_dir=multirun/input_embeddings_geometry_free_cpu docs_dir=docs/results
+#   python src/attention.py sweep_dir=multirun/input_embeddings_geometry_free_cpu docs_dir=docs/results   # MSE on overlaps
 defaults:
   - override /trainability: pretrained_encoder
 sweep_name: input_embeddings_geometry_free_cpu

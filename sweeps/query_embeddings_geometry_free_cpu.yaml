@@ -2,7 +2,7 @@
 # CPU twin of Table 2 (right) with the geometry-free CPU recipe (trainability=pretrained_encoder,
 # docs/trainability.md). The azimuth-bias twin is query_embeddings_cpu.
 #   python src/pretrain_encoder.py      # once: the recipe's pretrained encoder, about 2 min (cached)
-#   python src/train.py -m sweep=query_embeddings_geometry_free_cpu logger=csv    # 12 points, about 2.6 h on 2 cores (13 min each)
+#   python src/train.py -m sweep=query_embeddings_geometry_free_cpu logger=csv    # 12 points, about 2 h on 2 cores (10 min a point, two at a time)
 #   python src/report.py multirun/query_embeddings_geometry_free_cpu --docs docs/results
 defaults:
   - override /trainability: pretrained_encoder

@@ -336,7 +336,7 @@ def plot(summary: Summary, path: str | Path) -> Path:
     path = Path(path)
     rows = [r for r in summary.rows if r.n_ok]
     fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(summary.rows) + 2), 3.5))
-    std = [0.0 if math.isnan(r.std) else r.std for r in rows]
+    std = [_mean_and_std(r.values)[1] for r in rows]
     if is_numeric(summary):
         xs = [float(r.setting[0][1]) for r in rows]
         ax.errorbar(xs, [r.mean for r in rows], yerr=std, marker="o", capsize=4, label="ours (mean ± std)")
