@@ -209,7 +209,8 @@ def test_docs_page_says_how_and_where_the_table_was_made(embedding_sweep, tmp_pa
     assert "- Command: `python src/train.py -m sweep=input_embeddings logger=csv`" in text
     assert "- Wall time: 8 min in all (4 runs, 2.0-2.0 min each)" in text
     assert re.search(r"- Commit: `[0-9a-f]{40}", text) and "- Machine: " in text and " cores" in text
-    assert text.endswith((tmp_path / "out" / "report.md").read_text())  # the report itself, unchanged
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert text.endswith("not this page.\n\n" + report.lstrip("\n"))  # the report itself, after a blank line
     dated = write_docs_page(tmp_path / "d2", "x", load_runs(embedding_sweep), "", embedding_sweep,
                             today=dt.date(2026, 12, 15))
     assert "- Date: 2026-12-15" in dated.read_text()

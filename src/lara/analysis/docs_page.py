@@ -95,7 +95,7 @@ def write_page(path: str | Path, title: str, header: list[str], body: str, writt
         f"Written by `{written_by}`; edit the code that measures, not this page.",
         "",
     ]
-    path.write_text("\n".join(lines) + body)
+    path.write_text("\n".join(lines) + "\n" + body.lstrip("\n"))
     return path
 
 
