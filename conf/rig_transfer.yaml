@@ -11,6 +11,7 @@ split: test                # val | test
 checkpoint: best           # best (by val IoU) | last
 noise_seed: 0              # every run sees the same calibration noise
 progress: true             # progress bar over the evaluations
+min_reference_iou: 0.01    # runs below this IoU (fraction) under the first condition: left out of the change table
 docs_dir: null             # also write <docs_dir>/<sweep>_rig_transfer.md (e.g. docs/results)
 
 # name: {about, data (keys merged into the run's data config), drop_cameras, extrinsic_noise_deg}.

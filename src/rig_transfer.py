@@ -24,6 +24,7 @@ def main(cfg: DictConfig):
         checkpoint=cfg.checkpoint,
         noise_seed=cfg.noise_seed,
         progress=cfg.progress,
+        min_reference_iou=cfg.min_reference_iou,
     )
     markdown = result["markdown"].read_text()
     print(markdown)

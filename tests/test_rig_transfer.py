@@ -212,3 +212,26 @@ def test_evaluate_checkpoint_changes_only_the_named_data_keys(tiny_sweep, monkey
     assert 0.0 <= values["test/iou"] <= 1.0 and np.isfinite(values["test/iou"])
     with pytest.raises(ValueError, match="'rigg'.*not in the checkpoint's data config"):
         eval_checkpoint.evaluate_checkpoint(ckpt, trainer_cfg=trainer_cfg, data_updates={"rigg": "raised"}, quiet=True)
+
+
+def test_a_run_that_learnt_nothing_is_left_out_of_the_changes(tmp_path):
+    """A model at 0 IoU on the training rig cannot lose anything: its zero changes would pull the
+    mean change towards 0, so it is named under the change table instead of counted in it."""
+    from lara.analysis.rig_transfer import to_markdown, write_csv
+
+    conditions = parse_conditions({"nominal": {}, "raised": {"data": {"rig": "raised"}}})
+    ious = {("rays", 0, "nominal"): 0.20, ("rays", 0, "raised"): 0.15, ("rays", 1, "nominal"): 0.0,
+            ("rays", 1, "raised"): 0.0, ("petr", 0, "nominal"): 0.30, ("petr", 0, "raised"): 0.20}
+    results = {
+        f"{emb}-{seed}-{name}": {"run": f"{emb}{seed}", "overrides": {"input_emb": emb, "seed": str(seed)},
+                                 "seed": seed, "condition": {"name": name}, "status": "ok", "iou": iou}
+        for (emb, seed, name), iou in ious.items()
+    }
+    text = to_markdown(results, conditions, "t", "test", min_reference_iou=0.01)
+    assert "| rays | 10.0 ± 14.1 | 7.5 ± 10.6 |" in text  # both seeds in the IoU table
+    assert "| rays | -5.0 |" in text  # only seed 0 in the changes
+    assert "Left out of the changes, their `nominal` IoU below 1 % (nothing learnt to lose): rays, seed 1: 0.0 %." in text
+    counted = to_markdown(results, conditions, "t", "test")  # the threshold off: both counted
+    assert "| rays | -2.5 ± 3.5 |" in counted and "Left out" not in counted
+    rows = (write_csv(results, conditions, tmp_path / "t.csv", min_reference_iou=0.01)).read_text().splitlines()
+    assert "rays,raised,7.500,10.607,-5.000,,2,0" in rows

@@ -3,13 +3,15 @@
 Each entry of results.json is one run under one condition: {run, overrides, seed, condition,
 status (ok | n/a | failed), iou, reason}. The tables give, per sweep setting and condition, the
 IoU in % (mean ± std over seeds) and its change from the first condition; evaluations that did
-not happen are listed with their reason.
+not happen are listed with their reason. A run whose IoU under the first condition is below
+`min_reference_iou` has learnt nothing it could lose, so its zero changes would only pull the
+mean change towards 0: it is left out of the change table and named under it.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -26,6 +28,7 @@ class Cell:
     values: list[float]  # IoU % per seed
     deltas: list[float]  # IoU % minus the first condition's, per seed (runs with both)
     notes: list[str]  # n/a reasons and failures
+    low_reference: list[str] = field(default_factory=list)  # first condition only: runs left out of the deltas
 
     def text(self, values: list[float], signed: bool = False) -> str:
         if values:
@@ -35,8 +38,10 @@ class Cell:
         return "—"
 
 
-def tabulate(results: dict, conditions: list[Condition]) -> tuple[list[str], list[tuple], dict]:
-    """(swept keys, row settings in order, {(setting, condition name): Cell})."""
+def tabulate(results: dict, conditions: list[Condition],
+             min_reference_iou: float = 0.0) -> tuple[list[str], list[tuple], dict]:
+    """(swept keys, row settings in order, {(setting, condition name): Cell}); deltas only for runs
+    whose first-condition IoU (a fraction) is at least min_reference_iou."""
     runs = {}
     for entry in results.values():
         runs.setdefault(entry["run"], entry["overrides"])
@@ -48,6 +53,11 @@ def tabulate(results: dict, conditions: list[Condition]) -> tuple[list[str], lis
     for path, overrides in runs.items():
         setting = tuple((k, overrides.get(k, "")) for k in keys)
         base = by_run.get((path, first))
+        if base is not None and base["status"] == "ok" and base["iou"] < min_reference_iou:
+            seed = base.get("seed", overrides.get(SEED_KEY, "?"))
+            cells.setdefault((setting, first), Cell([], [], [])).low_reference.append(
+                f"seed {seed}: {100.0 * base['iou']:.1f} %")
+            base = None  # no deltas for this run
         for cond in conditions:
             cell = cells.setdefault((setting, cond.name), Cell([], [], []))
             e = by_run.get((path, cond.name))
@@ -63,8 +73,9 @@ def tabulate(results: dict, conditions: list[Condition]) -> tuple[list[str], lis
     return keys, settings, cells
 
 
-def to_markdown(results: dict, conditions: list[Condition], title: str, split: str) -> str:
-    keys, settings, cells = tabulate(results, conditions)
+def to_markdown(results: dict, conditions: list[Condition], title: str, split: str,
+                min_reference_iou: float = 0.0) -> str:
+    keys, settings, cells = tabulate(results, conditions, min_reference_iou)
     head = " / ".join(keys) or "setting"
     names = [c.name for c in conditions]
     lines = [
@@ -92,6 +103,10 @@ def to_markdown(results: dict, conditions: list[Condition], title: str, split: s
         for s in settings:
             texts = [cells[(s, n)].text(cells[(s, n)].deltas, signed=True) for n in names[1:]]
             lines.append(f"| {setting_label(s)} | " + " | ".join(texts) + " |")
+        low = [(s, r) for s in settings for r in cells[(s, names[0])].low_reference]
+        if low:
+            lines += ["", f"Left out of the changes, their `{names[0]}` IoU below {100.0 * min_reference_iou:g} % "
+                      "(nothing learnt to lose): " + "; ".join(f"{setting_label(s)}, {r}" for s, r in low) + "."]
     notes = [(s, n, note) for s in settings for n in names for note in cells[(s, n)].notes]
     if notes:
         lines += ["", "### Not evaluated", ""]
@@ -99,10 +114,10 @@ def to_markdown(results: dict, conditions: list[Condition], title: str, split: s
     return "\n".join(lines) + "\n"
 
 
-def write_csv(results: dict, conditions: list[Condition], path: Path) -> Path:
+def write_csv(results: dict, conditions: list[Condition], path: Path, min_reference_iou: float = 0.0) -> Path:
     import csv
 
-    keys, settings, cells = tabulate(results, conditions)
+    keys, settings, cells = tabulate(results, conditions, min_reference_iou)
     with path.open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow([*(keys or ["setting"]), "condition", "iou_mean", "iou_std", "delta_mean", "delta_std", "runs", "not_evaluated"])

@@ -118,19 +118,20 @@ def _evaluate_one(run, cond, results, results_path, *, sweep_dir, trainer_cfg, s
 
 def write_rig_transfer(
     sweep_dir, conditions: list[Condition], *, trainer_cfg, split="test", checkpoint="best", noise_seed=0,
-    out_dir=None, progress=True,
+    out_dir=None, progress=True, min_reference_iou=0.0,
 ) -> dict:
-    """Evaluate (resuming) and write rig_transfer.md / .csv / .png; returns their paths and the results."""
+    """Evaluate (resuming) and write rig_transfer.md / .csv / .png; returns their paths and the results.
+    Runs below min_reference_iou under the first condition are left out of the change table."""
     sweep_dir = Path(sweep_dir)
     out = Path(out_dir) if out_dir is not None else sweep_dir / "rig_transfer"
     results = evaluate_all(sweep_dir, conditions, trainer_cfg=trainer_cfg, split=split, checkpoint=checkpoint,
                            noise_seed=noise_seed, out_dir=out, progress=progress)
     title = sweep_dir.name
     markdown = out / "rig_transfer.md"
-    markdown.write_text(tables.to_markdown(results, conditions, title, split))
+    markdown.write_text(tables.to_markdown(results, conditions, title, split, min_reference_iou))
     return {
         "results": results,
         "markdown": markdown,
-        "csv": tables.write_csv(results, conditions, out / "rig_transfer.csv"),
+        "csv": tables.write_csv(results, conditions, out / "rig_transfer.csv", min_reference_iou),
         "plot": tables.plot(results, conditions, out / "rig_transfer.png", title, split),
     }
