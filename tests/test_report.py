@@ -281,3 +281,25 @@ def test_a_study_page_sums_its_evaluations_and_names_the_checkpoints(embedding_s
     assert "- Wall time: 1.5 min (2 evaluations); 1 evaluation(s) made before times were recorded" in text
     assert "- The checkpoints: `python src/train.py -m sweep=input_embeddings`" in text
     assert re.search(r"- Commit: `[0-9a-f]{40}", text) and text.endswith("| table |\n")
+
+
+def test_the_commit_line_counts_code_changes_not_docs_changes(tmp_path):
+    import subprocess
+
+    from lara.analysis.docs_page import git_commit
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "page.md").write_text("old\n")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
+    clean = git_commit(tmp_path)
+    assert re.fullmatch(r"[0-9a-f]{40}", clean)
+    (tmp_path / "docs" / "page.md").write_text("a page just written\n")
+    assert git_commit(tmp_path) == clean
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert git_commit(tmp_path) == f"{clean} + uncommitted changes"

@@ -22,11 +22,13 @@ REPO = Path(__file__).resolve().parents[3]
 
 
 def git_commit(repo: Path = REPO) -> str:
-    """The checkout's commit, with `+ uncommitted changes` when its tracked files differ from it."""
+    """The checkout's commit, with `+ uncommitted changes` when its tracked files differ from it.
+    Changes under docs/ do not count: they cannot change a measurement, and the pages these tools
+    write are among them (a study run right after a report would otherwise call itself dirty)."""
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True,
                                 check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)docs"], cwd=repo,
                                capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown (not a git checkout)"
