@@ -46,7 +46,10 @@ def test_paper_sweeps_use_the_paper_experiments(path):
 
 
 # Studies of the CPU recipe itself, with no paper-scale counterpart.
-CPU_ONLY_SWEEPS = {"trainability_cpu", "azimuth_fade_cpu", "geometry_free_search_cpu"}
+CPU_ONLY_SWEEPS = {
+    "trainability_cpu", "azimuth_fade_cpu", "geometry_free_search_cpu",
+    "input_embeddings_fourier_query_geometry_free_cpu",
+}
 # Screenings of recipes x input embeddings: two factors.
 SCREENING_SWEEPS = {"geometry_free_search_cpu"}
 
