@@ -112,7 +112,7 @@ def test_swept_key_is_read_from_the_sweep_file():
     assert n.key == "config.latents.N" and n.numeric
     assert ablation_for("trainability_cpu").key == "choices.trainability"
     assert ablation_for("azimuth_fade_cpu").key == "choices.input_emb"  # the seed comes first in its grid
-    assert len(known_sweeps()) == 17
+    assert len(known_sweeps()) == len(list(SWEEPS.glob("*.yaml"))) - 1  # all but the screening below
     # A two-factor screening has no one-factor dashboard: left out of the known sweeps, and a clear error.
     assert "geometry_free_search_cpu" not in known_sweeps() and (SWEEPS / "geometry_free_search_cpu.yaml").exists()
     with pytest.raises(ValueError, match=r"exactly one key besides seed, got \['input_emb', 'trainability'\]"):

@@ -14,6 +14,15 @@ from lara.analysis.runs import load_runs, parse_overrides, swept_keys
 from lara.training.record import is_result_neutral
 
 
+@pytest.fixture(autouse=True)
+def no_sweep_files(tmp_path, monkeypatch):
+    """The synthetic sweeps borrow real sweep names; keep the repo's sweep files (whose grids
+    would add not-started points) out of these reports unless a test writes its own."""
+    sweeps = tmp_path / "sweeps"
+    sweeps.mkdir()
+    monkeypatch.setattr("lara.analysis.report.SWEEPS_DIR", sweeps)
+    return sweeps
+
 
 def write_run(root: Path, overrides: list[str], iou: float | None, status: str = "ok",
               sweep_name: str = "input_embeddings", error: str | None = None, steps: int = 2500) -> Path:
@@ -303,3 +312,23 @@ def test_the_commit_line_counts_code_changes_not_docs_changes(tmp_path):
     assert git_commit(tmp_path) == clean
     (tmp_path / "code.py").write_text("x = 2\n")
     assert git_commit(tmp_path) == f"{clean} + uncommitted changes"
+
+
+def test_points_of_the_sweep_file_that_never_started_count_as_missing(tmp_path, no_sweep_files):
+    (no_sweep_files / "sensitivity_N.yaml").write_text(
+        "hydra:\n  sweeper:\n    params:\n      seed: 0,1\n      latents.N: 32,128,256\n")
+    root = tmp_path / "multirun" / "sensitivity_N"
+    # Launched as two streams on part of the grid; the N = 256 stream never started.
+    for n, seed, iou in (("32", "0", 0.2), ("32", "1", 0.3), ("128", "0", 0.4)):
+        write_run(root, ["sweep=sensitivity_N", f"seed={seed}", f"latents.N={n}", "logger=csv"], iou,
+                  sweep_name="sensitivity_N")
+    out = write_report(root)
+    summary = out["summary"]
+    assert summary.keys == ["latents.N"]  # the shared sweep= and logger= overrides are no factor
+    assert [(r.label, r.n_ok, r.n_missing) for r in summary.rows] == [("32", 2, 0), ("128", 1, 1), ("256", 0, 2)]
+    text = out["markdown"].read_text()
+    assert "- `sweep=sensitivity_N logger=csv seed=1 latents.N=128` (not started)" in text
+    assert "| 256 | — |" in text and text.count("(not started)") == 3
+    # Without the sweep file nothing can know the N = 256 points were planned.
+    (no_sweep_files / "sensitivity_N.yaml").unlink()
+    assert [r.label for r in write_report(root)["summary"].rows] == ["32", "128"]

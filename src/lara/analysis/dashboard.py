@@ -34,14 +34,13 @@ import wandb_workspaces.workspaces as ws
 from omegaconf import OmegaConf
 from wandb_workspaces import expr
 
+from lara.analysis.runs import SEED_KEY, SWEEPS_DIR, sweep_grid
 from lara.training.callbacks import BEST_PREFIX, MASKS_KEY
 from lara.training.metrics import IMAGE_KEY, band_name
 
 
 REPO = Path(__file__).resolve().parents[3]
-SWEEPS_DIR = REPO / "sweeps"
 CONF_DIR = REPO / "conf"
-SEED_KEY = "seed"
 STEP_KEY = "trainer/global_step"  # Lightning's WandbLogger logs it with every row
 LR_KEY = "lr-AdamW"  # LearningRateMonitor's name: lr-<optimizer class>
 LABELS = {
@@ -67,15 +66,6 @@ def known_sweeps(sweeps_dir: Path = SWEEPS_DIR) -> list[str]:
     factors (geometry_free_search_cpu: recipe x input_emb) is read with src/report.py instead."""
     paths = sorted(Path(sweeps_dir).glob("*.yaml"))
     return [p.stem for p in paths if sum(len(v) > 1 for k, v in sweep_grid(p.stem, sweeps_dir).items() if k != SEED_KEY) == 1]
-
-
-def sweep_grid(sweep: str, sweeps_dir: Path = SWEEPS_DIR) -> dict[str, list[str]]:
-    """hydra.sweeper.params of a sweep file: key -> values."""
-    path = Path(sweeps_dir) / f"{sweep}.yaml"
-    if not path.exists():
-        raise ValueError(f"unknown sweep {sweep!r}: no {path} (known sweeps: {', '.join(known_sweeps(sweeps_dir))})")
-    params = OmegaConf.load(path).hydra.sweeper.params
-    return {str(k): [v.strip() for v in str(vals).split(",")] for k, vals in params.items()}
 
 
 @functools.lru_cache(maxsize=None)  # composing every point takes a while; the files do not change

@@ -23,15 +23,18 @@ from lara.analysis.curves import curves_markdown, plot_curves, step_matched
 from lara.analysis.docs_page import write_docs_page
 from lara.analysis.paper import PAPER_FINDINGS, PAPER_IOU
 from lara.analysis.runs import (
+    SWEEPS_DIR,
     Run,
     format_pm,
     is_number,
     load_runs,
     mean_std,
+    not_started,
     setting_label,
     setting_of,
     setting_sort_key,
     swept_keys,
+    sweep_grid,
 )
 
 DEFAULT_METRIC = "best.val/iou"
@@ -384,13 +387,18 @@ def plot(summary: Summary, path: str | Path) -> Path:
 
 def write_report(root: str | Path, out_dir: str | Path | None = None, metric: str = DEFAULT_METRIC,
                  include_capped: bool = False, docs_dir: str | Path | None = None,
-                 beside: list[str | Path] = ()) -> dict:
+                 beside: list[str | Path] = (), sweeps_dir: str | Path | None = None) -> dict:
     """Table and Mermaid chart (report.md), table (report.csv) and plot (report.png) of a sweep;
     with `docs_dir`, also its page docs_dir/<sweep>.md (lara.analysis.docs_page); each sweep dir in
-    `beside` (same swept keys) adds its column."""
+    `beside` (same swept keys) adds its column. The points of the sweep's file in `sweeps_dir`
+    (default: the repo's sweeps/) that have no run dir are listed as not started."""
     root = Path(root)
     runs = load_runs(root)
-    summary = summarise(runs, metric=metric, name=sweep_name(runs, root), include_capped=include_capped)
+    name = sweep_name(runs, root)
+    sweeps_dir = SWEEPS_DIR if sweeps_dir is None else Path(sweeps_dir)
+    if (sweeps_dir / f"{name}.yaml").exists():
+        runs += not_started(runs, sweep_grid(name, sweeps_dir), root)
+    summary = summarise(runs, metric=metric, name=name, include_capped=include_capped)
     summary.beside = [beside_sweep(other, summary, include_capped=include_capped) for other in beside]
     out = Path(out_dir) if out_dir is not None else root
     out.mkdir(parents=True, exist_ok=True)

@@ -7,17 +7,21 @@ sharing their values form one setting.
 
 from __future__ import annotations
 
+import itertools
 import math
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
+from omegaconf import OmegaConf
 
 from lara.analysis.paper import PAPER_IOU
 from lara.training.record import RunRecord, is_result_neutral
 
 SEED_KEY = "seed"
+SWEEPS_DIR = Path(__file__).resolve().parents[3] / "sweeps"
+NOT_STARTED = "not started"  # a point of the sweep file's grid with no run dir at all
 
 
 @dataclass
@@ -73,6 +77,35 @@ def load_runs(root: str | Path) -> list[Run]:
             overrides = yaml.safe_load(overrides_path.read_text()) or []
             runs.append(Run(job_dir, "missing", parse_overrides(overrides)))
     return runs
+
+
+def sweep_grid(sweep: str, sweeps_dir: Path = SWEEPS_DIR) -> dict[str, list[str]]:
+    """hydra.sweeper.params of a sweep file: key -> values."""
+    path = Path(sweeps_dir) / f"{sweep}.yaml"
+    if not path.exists():
+        known = ", ".join(p.stem for p in sorted(Path(sweeps_dir).glob("*.yaml")))
+        raise ValueError(f"unknown sweep {sweep!r}: no {path} (sweeps: {known})")
+    params = OmegaConf.load(path).hydra.sweeper.params
+    return {str(k): [v.strip() for v in str(vals).split(",")] for k, vals in params.items()}
+
+
+def not_started(runs: list[Run], grid: dict[str, list[str]], root: Path) -> list[Run]:
+    """The points of `grid` that no run in `runs` is: a sweep stopped, or launched on part of its
+    grid, leaves no dir for them, so only the sweep file knows they are missing. Each gets the
+    overrides every run shares (sweep=..., an override given to the whole launch), so it groups
+    with its setting and adds no swept key."""
+    if not runs:
+        return []
+    shared = {k: v for k, v in runs[0].overrides.items()
+              if k not in grid and all(r.overrides.get(k) == v for r in runs)}
+    seen = {tuple(r.overrides.get(k) for k in grid) for r in runs}
+    missing = []
+    for values in itertools.product(*grid.values()):
+        if values not in seen:
+            point = dict(zip(grid, values))
+            name = ",".join(f"{k}={v}" for k, v in sorted(point.items()))  # Hydra's job dir name
+            missing.append(Run(Path(root) / name, NOT_STARTED, {**shared, **point}))
+    return missing
 
 
 def swept_keys(runs: list[Run]) -> list[str]:
