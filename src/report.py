@@ -24,9 +24,12 @@ def main(argv=None) -> None:
     parser.add_argument("--beside", action="append", default=[], metavar="MULTIRUN_DIR",
                         help="another sweep of the same grid (e.g. multirun/input_embeddings_cpu beside "
                              "multirun/input_embeddings_geometry_free_cpu): its column beside ours; repeatable")
+    parser.add_argument("--sweeps-dir", default=None, metavar="DIR",
+                        help="where the sweep files are (default: the repo's sweeps/); the points of the sweep's "
+                             "grid with no run dir are listed as not started")
     args = parser.parse_args(argv)
     result = write_report(args.multirun_dir, args.out, metric=args.metric, include_capped=args.include_capped,
-                          docs_dir=args.docs, beside=args.beside)
+                          docs_dir=args.docs, beside=args.beside, sweeps_dir=args.sweeps_dir)
     print(result["markdown"].read_text())
     for kind in ("markdown", "csv", "plot", "curves", "docs_page"):
         if result[kind] is not None:  # curves need logger=csv runs

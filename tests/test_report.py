@@ -175,15 +175,19 @@ def test_empty_or_absent_dir_fails_clearly(tmp_path):
 
 
 @pytest.mark.slow  # subprocess CLI run
-def test_cli_writes_the_report(embedding_sweep, tmp_path):
-    result = run_cli([str(embedding_sweep), "--out", str(tmp_path / "cli")], tmp_path, script="report.py")
+def test_cli_writes_the_report(embedding_sweep, tmp_path, no_sweep_files):
+    result = run_cli([str(embedding_sweep), "--out", str(tmp_path / "cli"), "--sweeps-dir", str(no_sweep_files)],
+                     tmp_path, script="report.py")
     assert "| rays | 32.0 ± 2.8" in result.stdout
     assert {p.name for p in (tmp_path / "cli").iterdir()} == {"report.md", "report.csv", "report.png"}
     twin = tmp_path / "twin"
     write_run(twin, ["input_emb=rays", "seed=0"], 0.18, sweep_name="input_embeddings_cpu")
-    result = run_cli([str(embedding_sweep), "--out", str(tmp_path / "cli2"), "--beside", str(twin)], tmp_path,
-                     script="report.py")
+    result = run_cli([str(embedding_sweep), "--out", str(tmp_path / "cli2"), "--beside", str(twin),
+                      "--sweeps-dir", str(no_sweep_files)], tmp_path, script="report.py")
     assert "| rays | 32.0 ± 2.8 | 34.0 ± 2.8 | 2 | 2,310–2,500 | 0 | 0 | 18.0 | 1 | 35.4 |" in result.stdout
+    # The repo's sweeps/input_embeddings.yaml (the default) plans points this sweep never started.
+    result = run_cli([str(embedding_sweep), "--out", str(tmp_path / "cli3")], tmp_path, script="report.py")
+    assert "(not started)" in result.stdout
 
 
 def test_capped_runs_stay_out_of_the_means_unless_asked(tmp_path):
