@@ -51,3 +51,12 @@ def test_no_csv_logs_gives_no_curve_tables(tmp_path):
     d.mkdir()
     (d / "metrics.json").write_text(json.dumps({"status": "ok", "overrides": ["seed=0"]}))
     assert curves_markdown(tmp_path) == ""
+
+
+def test_curves_follow_the_report_row_order(tmp_path):
+    # As strings "128" < "256" < "32"; the report orders numbers ascending and so must the curves.
+    for n in (128, 256, 32):
+        fake_run(tmp_path, f"n{n}", [f"latents.N={n}", "seed=0"], [(99, n / 1000)])
+    assert list(sweep_curves(tmp_path, "val/iou")) == ["latents.N=32", "latents.N=128", "latents.N=256"]
+    rows = [line.split(" ")[1] for line in curves_markdown(tmp_path).splitlines() if line.startswith("| latents.N=")]
+    assert rows == ["latents.N=32", "latents.N=128", "latents.N=256"] * 2  # val/iou table, then prob_gap

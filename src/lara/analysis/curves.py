@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lara.analysis.runs import load_runs, setting_of, swept_keys
+from lara.analysis.runs import load_runs, setting_of, setting_sort_key, swept_keys
 
 CURVE_METRICS = ("val/iou", "val/prob_gap")
 
@@ -30,15 +30,16 @@ def read_curve(csv_path: Path, metric: str) -> dict[int, float]:
 
 
 def sweep_curves(root, metric: str) -> dict[str, dict[int, list[float]]]:
-    """{setting label: {step: [value per seed]}} for the sweep under `root`."""
+    """{setting label: {step: [value per seed]}} for the sweep under `root`, in the report's row
+    order (numbers ascending: N = 32 before 128)."""
     runs = [r for r in load_runs(root) if (r.path / "metrics.csv").is_file()]
     keys = swept_keys(runs)
-    curves: dict[str, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
+    by_setting: dict[tuple, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
     for run in runs:
-        label = ", ".join(f"{k}={run.overrides.get(k)}" for k in keys) or "all runs"
         for step, value in read_curve(run.path / "metrics.csv", metric).items():
-            curves[label][step].append(value)
-    return curves
+            by_setting[setting_of(run, keys)][step].append(value)
+    return {", ".join(f"{k}={v}" for k, v in setting) or "all runs": by_setting[setting]
+            for setting in sorted(by_setting, key=setting_sort_key)}
 
 
 def step_matched(root, metric: str = "val/iou") -> tuple[int, dict[tuple, list[float]]] | None:
@@ -84,7 +85,7 @@ def curves_markdown(root, metrics=CURVE_METRICS) -> str:
             "| setting | " + " | ".join(f"{s + 1:,}" for s in steps) + " |",
             "| --- | " + " | ".join("---:" for _ in steps) + " |",
         ]
-        for label, by_step in sorted(curves.items()):
+        for label, by_step in curves.items():
             seeds = max(len(v) for v in by_step.values())
             cells = [f"{np.mean(by_step[s]):.3f}" if s in by_step else "—" for s in steps]
             lines.append(f"| {label} (n={seeds}) | " + " | ".join(cells) + " |")
@@ -106,7 +107,7 @@ def plot_curves(root, out_png, metrics=CURVE_METRICS) -> Path | None:
         return None
     fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
     for ax, (metric, curves) in zip(axes[0], per_metric.items()):
-        for label, by_step in sorted(curves.items()):
+        for label, by_step in curves.items():
             steps = np.array(sorted(by_step))
             values = [by_step[s] for s in steps]
             mean = np.array([np.mean(v) for v in values])
