@@ -6,7 +6,7 @@
 # holds when every seed learns. Its rays points are the same configs as that sweep's query=fourier
 # points.
 #   python src/pretrain_encoder.py      # once: the recipe's pretrained encoder, about 2 min (cached)
-#   python src/train.py -m sweep=input_embeddings_fourier_query_geometry_free_cpu logger=csv    # 9 points
+#   python src/train.py -m sweep=input_embeddings_fourier_query_geometry_free_cpu logger=csv    # 9 points, about 1 h 30 min on 2 cores, two at a time (17-23 min a point)
 #   python src/report.py multirun/input_embeddings_fourier_query_geometry_free_cpu --docs docs/results
 defaults:
   - override /trainability: pretrained_encoder

@@ -3,7 +3,7 @@
 # (trainability=pretrained_encoder, docs/trainability.md), around the CPU demo's N = 128. The
 # azimuth-bias twin is sensitivity_N_cpu. N = 256 steps cost about 1.3x those of N = 128.
 #   python src/pretrain_encoder.py      # once: the recipe's pretrained encoder, about 2 min (cached)
-#   python src/train.py -m sweep=sensitivity_N_geometry_free_cpu logger=csv    # 9 points, about 2.2 h on 2 cores
+#   python src/train.py -m sweep=sensitivity_N_geometry_free_cpu logger=csv    # 9 points, about 2 h on 2 cores, two at a time (measured: 189 min of point time)
 #   python src/report.py multirun/sensitivity_N_geometry_free_cpu --docs docs/results
 defaults:
   - override /trainability: pretrained_encoder
