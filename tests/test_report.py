@@ -333,6 +333,7 @@ def test_points_of_the_sweep_file_that_never_started_count_as_missing(tmp_path, 
     text = out["markdown"].read_text()
     assert "- `sweep=sensitivity_N logger=csv seed=1 latents.N=128` (not started)" in text
     assert "| 256 | — |" in text and text.count("(not started)") == 3
+    assert "6 runs in the sweep: 3 ok, 3 missing." in text  # the total counts the planned points
     # Without the sweep file nothing can know the N = 256 points were planned.
     (no_sweep_files / "sensitivity_N.yaml").unlink()
     assert [r.label for r in write_report(root)["summary"].rows] == ["32", "128"]

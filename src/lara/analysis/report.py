@@ -188,6 +188,16 @@ def beside_sweep(root: str | Path, summary: Summary, include_capped: bool = Fals
     return Beside(other.name, root, {row.setting: row.values for row in other.rows}, runs)
 
 
+def run_counts(summary: Summary) -> str:
+    """'12 runs in the sweep: 10 ok, 2 missing': the not-started and unfinished points are in the
+    total, so the sentence says how many of them have a result."""
+    ok = summary.num_runs - len(summary.capped) - len(summary.failed) - len(summary.missing)
+    parts = [f"{ok} ok"] + [f"{len(runs)} {what}" for runs, what in
+                            ((summary.capped, "capped"), (summary.failed, "failed"), (summary.missing, "missing"))
+                            if runs]
+    return f"{summary.num_runs} runs in the sweep: {', '.join(parts)}"
+
+
 def to_markdown(summary: Summary) -> str:
     """The paper-style table: ours (mean ± std over seeds) beside the paper's nuScenes number."""
     head = summary.key_label
@@ -195,7 +205,7 @@ def to_markdown(summary: Summary) -> str:
     lines = [
         f"## {summary.name}",
         "",
-        f"Metric: `{summary.metric}` in %, mean ± std over seeds; {summary.num_runs} runs in total.",
+        f"Metric: `{summary.metric}` in %, mean ± std over seeds; {run_counts(summary)}.",
         *([f"Beside it: {', '.join(f'`{b.name}`' for b in summary.beside)} (the same metric, same settings)."]
           if summary.beside else []),
         "",

@@ -38,6 +38,11 @@ class Cell:
         return "—"
 
 
+def seed_of(entry: dict, overrides: dict) -> str:
+    """An evaluation's seed: recorded in its entry, else its run's seed override."""
+    return entry.get("seed", overrides.get(SEED_KEY, "?"))
+
+
 def tabulate(results: dict, conditions: list[Condition],
              min_reference_iou: float = 0.0) -> tuple[list[str], list[tuple], dict]:
     """(swept keys, row settings in order, {(setting, condition name): Cell}); deltas only for runs
@@ -54,9 +59,8 @@ def tabulate(results: dict, conditions: list[Condition],
         setting = tuple((k, overrides.get(k, "")) for k in keys)
         base = by_run.get((path, first))
         if base is not None and base["status"] == "ok" and base["iou"] < min_reference_iou:
-            seed = base.get("seed", overrides.get(SEED_KEY, "?"))
             cells.setdefault((setting, first), Cell([], [], [])).low_reference.append(
-                f"seed {seed}: {100.0 * base['iou']:.1f} %")
+                f"seed {seed_of(base, overrides)}: {100.0 * base['iou']:.1f} %")
             base = None  # no deltas for this run
         for cond in conditions:
             cell = cells.setdefault((setting, cond.name), Cell([], [], []))
@@ -68,8 +72,7 @@ def tabulate(results: dict, conditions: list[Condition],
                 if base is not None and base["status"] == "ok":
                     cell.deltas.append(100.0 * (e["iou"] - base["iou"]))
             else:
-                seed = e.get("seed", overrides.get(SEED_KEY, "?"))
-                cell.notes.append(f"{e['status']} (seed {seed}): {e.get('reason', '').splitlines()[0] if e.get('reason') else ''}")
+                cell.notes.append(f"{e['status']} (seed {seed_of(e, overrides)}): {e.get('reason', '').splitlines()[0] if e.get('reason') else ''}")
     return keys, settings, cells
 
 
