@@ -1,7 +1,7 @@
 # @package _global_
 # Table 2 (left) with the geometry-free CPU recipe and Fourier BEV queries instead of the default
 # coordinates + radial distance. With the default queries, whether a model leaves the constant map
-# within 3,000 steps depends on the seed (docs/trainability.md); Fourier queries learnt on every
+# within 3,000 steps depends on the seed (docs/geometry_free_ablations.md); Fourier queries learnt on every
 # seed of query_embeddings_geometry_free_cpu. This sweep asks whether the input-embedding ranking
 # holds when every seed learns. Its rays points are the same configs as that sweep's query=fourier
 # points.
