@@ -337,3 +337,14 @@ def test_points_of_the_sweep_file_that_never_started_count_as_missing(tmp_path, 
     # Without the sweep file nothing can know the N = 256 points were planned.
     (no_sweep_files / "sensitivity_N.yaml").unlink()
     assert [r.label for r in write_report(root)["summary"].rows] == ["32", "128"]
+
+
+def test_a_renamed_sweep_page_names_the_sweep_file_it_ran(tmp_path, no_sweep_files):
+    root = tmp_path / "multirun" / "search_more"
+    for seed, iou in (("0", 0.2), ("1", 0.3)):
+        write_run(root, ["sweep=search", "sweep_name=search_more", "logger=csv", f"seed={seed}"], iou,
+                  sweep_name="search_more")
+    out = write_report(root, docs_dir=tmp_path / "docs")
+    text = out["docs_page"].read_text()
+    # There is no sweeps/search_more.yaml: the command must run the file the runs named.
+    assert "- Command: `python src/train.py -m sweep=search logger=csv sweep_name=search_more`" in text

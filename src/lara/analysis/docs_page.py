@@ -62,15 +62,18 @@ def machine() -> str:
 
 
 def sweep_command(name: str, runs: list[Run]) -> str:
-    """`python src/train.py -m sweep=<name>` plus the overrides every run shares (logger=csv, ...)."""
+    """`python src/train.py -m sweep=<file>` plus the overrides every run shares (logger=csv, ...).
+    The sweep file is the runs' own `sweep=` override: a sweep renamed with `sweep_name=` still
+    names the file it ran (and its `sweep_name=`); `name` when the runs do not name one."""
     shared = None
     for run in runs:
         if run.record is None:
             continue
         items = set(parse_overrides(run.record.overrides).items())
         shared = items if shared is None else shared & items
-    extra = sorted(f"{k}={v}" for k, v in (shared or set()) if k != "sweep")
-    return " ".join(["python src/train.py -m", f"sweep={name}", *extra])
+    shared = dict(shared or set())
+    extra = sorted(f"{k}={v}" for k, v in shared.items() if k != "sweep")
+    return " ".join(["python src/train.py -m", f"sweep={shared.get('sweep', name)}", *extra])
 
 
 def wall_time(runs: list[Run]) -> str:
