@@ -2,6 +2,7 @@
 
 import csv
 import json
+import shutil
 import re
 from pathlib import Path
 
@@ -334,6 +335,11 @@ def test_points_of_the_sweep_file_that_never_started_count_as_missing(tmp_path, 
     assert "- `sweep=sensitivity_N logger=csv seed=1 latents.N=128` (not started)" in text
     assert "| 256 | — |" in text and text.count("(not started)") == 3
     assert "6 runs in the sweep: 3 ok, 3 missing." in text  # the total counts the planned points
+    # A launch with values of its own (N = 16) ran another grid: the file's points are not its.
+    extra = write_run(root, ["sweep=sensitivity_N", "seed=0", "latents.N=16", "logger=csv"], 0.1,
+                      sweep_name="sensitivity_N")
+    assert [(r.label, r.n_missing) for r in write_report(root)["summary"].rows] == [("16", 0), ("32", 0), ("128", 0)]
+    shutil.rmtree(extra)
     # Without the sweep file nothing can know the N = 256 points were planned.
     (no_sweep_files / "sensitivity_N.yaml").unlink()
     assert [r.label for r in write_report(root)["summary"].rows] == ["32", "128"]

@@ -93,8 +93,11 @@ def not_started(runs: list[Run], grid: dict[str, list[str]], root: Path) -> list
     """The points of `grid` that no run in `runs` is: a sweep stopped, or launched on part of its
     grid, leaves no dir for them, so only the sweep file knows they are missing. Each gets the
     overrides every run shares (sweep=..., an override given to the whole launch), so it groups
-    with its setting and adds no swept key."""
+    with its setting and adds no swept key. Runs that swept values of their own (`sweep=sensitivity_N_cpu
+    latents.N=16,32`) did not run the file's grid: then nothing is listed."""
     if not runs:
+        return []
+    if any(r.overrides.get(k, v[0]) not in v for r in runs for k, v in grid.items()):
         return []
     shared = {k: v for k, v in runs[0].overrides.items()
               if k not in grid and all(r.overrides.get(k) == v for r in runs)}
