@@ -18,14 +18,22 @@ def github_anchor(heading: str) -> str:
     return text.replace(" ", "-")
 
 
-def anchors(page: Path) -> set[str]:
-    seen: dict[str, int] = {}
-    out = set()
-    in_code = False
+def prose_lines(page: Path) -> list[str]:
+    """The page's lines outside fenced code blocks (a '#' or '](' there is code, not markdown)."""
+    out, in_code = [], False
     for line in page.read_text().splitlines():
         if FENCE.match(line):
             in_code = not in_code
-        if in_code or not line.startswith("#"):
+        elif not in_code:
+            out.append(line)
+    return out
+
+
+def anchors(page: Path) -> set[str]:
+    seen: dict[str, int] = {}
+    out = set()
+    for line in prose_lines(page):
+        if not line.startswith("#"):
             continue
         base = github_anchor(line.lstrip("#"))
         n = seen.get(base, 0)
@@ -35,8 +43,7 @@ def anchors(page: Path) -> set[str]:
 
 
 def relative_links(page: Path) -> list[str]:
-    text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)  # no links inside code blocks
-    return [t for t in LINK.findall(text) if not re.match(r"[a-z]+:", t)]
+    return [t for line in prose_lines(page) for t in LINK.findall(line) if not re.match(r"[a-z]+:", t)]
 
 
 def test_anchor_names_follow_github():
