@@ -21,14 +21,14 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import cv2  # noqa: E402
 
 from lara.data.nuscenes.images import METHODS, load_image  # noqa: E402
+from lara.paths import REPO  # noqa: E402
 
 cv2.setNumThreads(1)
 
 
 def main() -> None:
-    here = Path(__file__).resolve().parents[1]
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--dataroot", default=str(here.parent / "shared" / "data" / "nuscenes-fixture"))
+    parser.add_argument("--dataroot", default=str(REPO.parent / "shared" / "data" / "nuscenes-fixture"))
     parser.add_argument("--repeats", type=int, default=5, help="passes over all images per method")
     args = parser.parse_args()
     images = sorted(Path(args.dataroot).glob("samples/CAM_*/*.jpg"))

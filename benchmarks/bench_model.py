@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from pathlib import Path
 
 import torch
 import torch.nn.functional as F
@@ -28,17 +27,17 @@ from hydra import compose, initialize_config_dir
 
 from lara.geometry import BevGrid, camera_rotation, rigid_transform
 from lara.model.lara import LaRa
+from lara.paths import CONF_DIR
 from lara.training.build import build_model
 from lara.training.module import make_adamw
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
 YAWS = (55.0, 0.0, -55.0, 110.0, 180.0, -110.0)  # the nuScenes camera order
 CONFIGS = {"paper": ["experiment=paper_setting2_vis0"], "cpu-default": []}
 
 
 def build(name: str, overrides: list[str], cameras: int = 6) -> tuple[LaRa, tuple[int, int]]:
     # Weights do not change sizes or times, and there is no network here.
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("train", overrides=[*CONFIGS[name], "encoder.pretrained=false", *overrides])
     image_size = tuple(cfg.data.image_size)
     model = build_model(cfg, num_cameras=cameras, grid=BevGrid.from_config(cfg.grid), num_outputs=1,

@@ -12,13 +12,13 @@ import argparse
 import json
 import os
 import sys
-from pathlib import Path
 
 from omegaconf import OmegaConf
 
 from lara.analysis.dashboard import DashboardOffline, build_workspace, known_sweeps, save_workspaces
+from lara.paths import CONF_DIR
 
-LOGGER_CONF = Path(__file__).resolve().parents[1] / "conf" / "logger" / "wandb.yaml"
+LOGGER_CONF = CONF_DIR / "logger" / "wandb.yaml"
 
 
 def main(argv=None) -> int:

@@ -18,7 +18,8 @@ from lara.training.callbacks import MASKS_KEY, PNG_DIR
 from lara.training.metrics import IMAGE_KEY, band_name
 from lara.visualise import SEPARATOR, TITLE_HEIGHT, example_image, example_panels
 
-REPO = Path(__file__).resolve().parents[1]
+from helpers import REPO
+
 SWEEP = "input_embeddings_cpu"  # the tiny run is a point of this sweep, with its distance bands
 
 

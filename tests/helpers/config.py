@@ -5,8 +5,9 @@ from __future__ import annotations
 from contextlib import contextmanager
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
-CONF = REPO / "conf"
+from lara.paths import CONF_DIR, REPO
+
+CONF = CONF_DIR  # the tests compose the configs of the checkout that `lara` is imported from
 
 
 def compose(overrides=(), config_name="train"):

@@ -34,13 +34,12 @@ import wandb_workspaces.workspaces as ws
 from omegaconf import OmegaConf
 from wandb_workspaces import expr
 
-from lara.analysis.runs import SEED_KEY, SWEEPS_DIR, sweep_grid
+from lara.analysis.runs import SEED_KEY, sweep_grid
+from lara.paths import CONF_DIR, REPO, SWEEPS_DIR
 from lara.training.callbacks import BEST_PREFIX, MASKS_KEY
 from lara.training.metrics import IMAGE_KEY, band_name
 
 
-REPO = Path(__file__).resolve().parents[3]
-CONF_DIR = REPO / "conf"
 STEP_KEY = "trainer/global_step"  # Lightning's WandbLogger logs it with every row
 LR_KEY = "lr-AdamW"  # LearningRateMonitor's name: lr-<optimizer class>
 LABELS = {

@@ -17,8 +17,8 @@ import subprocess
 from pathlib import Path
 
 from lara.analysis.runs import Run, load_runs, parse_overrides
+from lara.paths import REPO
 
-REPO = Path(__file__).resolve().parents[3]
 
 
 def git_commit(repo: Path = REPO) -> str:

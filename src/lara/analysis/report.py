@@ -23,7 +23,6 @@ from lara.analysis.curves import curves_markdown, plot_curves, step_matched
 from lara.analysis.docs_page import write_docs_page
 from lara.analysis.paper import PAPER_FINDINGS, PAPER_IOU
 from lara.analysis.runs import (
-    SWEEPS_DIR,
     Run,
     format_pm,
     is_number,
@@ -36,6 +35,7 @@ from lara.analysis.runs import (
     swept_keys,
     sweep_grid,
 )
+from lara.paths import SWEEPS_DIR
 
 DEFAULT_METRIC = "best.val/iou"
 

@@ -17,10 +17,10 @@ import yaml
 from omegaconf import OmegaConf
 
 from lara.analysis.paper import PAPER_IOU
+from lara.paths import SWEEPS_DIR
 from lara.training.record import RunRecord, is_result_neutral
 
 SEED_KEY = "seed"
-SWEEPS_DIR = Path(__file__).resolve().parents[3] / "sweeps"
 NOT_STARTED = "not started"  # a point of the sweep file's grid with no run dir at all
 
 

@@ -15,6 +15,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from lara.data.datamodule import BevDataModule
 from lara.geometry import BevGrid
 from lara.model.lara import LaRa
+from lara.paths import CONF_DIR
 from lara.training.module import BevSegmentationModule
 from lara.training.total_batch import accumulate_grad_batches
 
@@ -22,7 +23,7 @@ log = logging.getLogger(__name__)
 
 # conf/model/lara.yaml: the model node of configs saved before the config had one (they hold the
 # keys it interpolates).
-MODEL_CONF = Path(__file__).resolve().parents[3] / "conf" / "model" / "lara.yaml"
+MODEL_CONF = CONF_DIR / "model" / "lara.yaml"
 
 
 def build_datamodule(cfg: DictConfig) -> BevDataModule:

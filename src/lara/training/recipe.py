@@ -7,15 +7,14 @@ experiment's; the run then says so at start and records the keys in metrics.json
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from lara.paths import CONF_DIR
 from lara.training.record import flat_config
 
 log = logging.getLogger(__name__)
 
-CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
 # Experiments that are the paper's recipe (conf/experiment/).
 PAPER_EXPERIMENTS = ("paper_setting2_vis0", "paper_setting1_vis40", "paper_setting2_vis40", "nuscenes_drivable")
 # What makes the recipe: the model, the optimisation, the labels and the images. Not compared:
