@@ -20,7 +20,7 @@ from lara.data.datamodule import BevDataModule, EpochShuffle
 from lara.training.checkpoints import CheckpointOnSigterm, ResumeState, checkpoint_callbacks
 from lara.training.module import BEST_MONITOR
 from lara.training.record import RunRecord
-from lara.training.resume import LastCheckpoint, RunDirState, decide
+from lara.training.resume import Decision, LastCheckpoint, RunDirState, decide, earlier_wall_time_s
 
 RUN = Path("/runs/x")
 LAST = RUN / "checkpoints" / "last.ckpt"
@@ -58,6 +58,17 @@ def test_a_checkpoint_of_another_config_or_a_truncated_one_is_refused_naming_fil
     assert "seed: 1 -> 0" in d.reason and "latents.N: 8 -> 16" in d.reason and "existing_run=rerun" in d.reason
     d = decision(interrupted(error=f"ckpt_path: {LAST} is not a readable checkpoint (EOFError)"))
     assert d.action == "refuse" and "not a readable checkpoint" in d.reason and "existing_run=overwrite" in d.reason
+
+
+def test_a_continued_run_counts_the_wall_time_its_dir_recorded_before():
+    state = RunDirState(RunRecord(status="interrupted", wall_time_s=100.0), ("checkpoints", "metrics.json"),
+                        LastCheckpoint(LAST, 20, {"seed": 0, "ckpt_path": None}))
+    assert earlier_wall_time_s(decision(state), state) == 100.0
+    assert earlier_wall_time_s(decision(state, existing_run="rerun"), state) is None  # a fresh start
+    other = Decision("run", "resuming another file", resume_from="/elsewhere/last.ckpt")
+    assert earlier_wall_time_s(other, state) is None
+    killed = interrupted("running")  # a killed run recorded no wall time
+    assert decision(killed).resume_from == str(LAST) and earlier_wall_time_s(decision(killed), killed) is None
 
 
 def test_ckpt_path_last():
@@ -339,7 +350,7 @@ def _csv_ious(run_dir: Path) -> dict:
 
 
 @pytest.mark.slow  # a CLI run
-def test_sigterm_writes_a_checkpoint_and_records_interrupted(tmp_path):
+def test_sigterm_writes_a_checkpoint_records_interrupted_and_the_continued_run_counts_both_attempts(tmp_path):
     args = ["experiment=tiny", "logger=none", "trainer.max_epochs=1000", "trainer.max_steps=4000", "hydra.run.dir=t"]
     proc = start(args, tmp_path)
     first = wait_for_checkpoint(tmp_path / "t" / "checkpoints" / "last.ckpt", proc)
@@ -350,3 +361,12 @@ def test_sigterm_writes_a_checkpoint_and_records_interrupted(tmp_path):
     assert record["status"] == "interrupted", record["error"]
     saved = torch.load(tmp_path / "t" / "checkpoints" / "last.ckpt", weights_only=True)["global_step"]
     assert saved > first and "SIGTERM: saved" in out
+
+    # Continued (a shorter schedule, so it ends soon): its wall time is both attempts'.
+    more = start([*args, f"trainer.max_steps={saved + 2}", "ckpt_path=last"], tmp_path)
+    out = more.communicate(timeout=300)[0]
+    assert more.returncode == 0, out[-3000:]
+    continued = json.loads((tmp_path / "t" / "metrics.json").read_text())
+    earlier = record["wall_time_s"]
+    assert continued["status"] == "ok" and continued["continued_from"]["earlier_wall_time_s"] == pytest.approx(earlier)
+    assert continued["wall_time_s"] - earlier >= continued["fit_time_s"] > 0

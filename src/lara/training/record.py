@@ -138,7 +138,7 @@ class RunRecord:
     test: dict | None = None  # test metrics of the best checkpoint
     num_params: int | None = None
     train_samples_per_s: float | None = None
-    wall_time_s: float | None = None
+    wall_time_s: float | None = None  # the run's, earlier attempts it continued included
     global_step: int | None = 0
     epochs: int | None = 0
     output_dir: str | None = None
@@ -147,7 +147,7 @@ class RunRecord:
     checkpoint_last: str | None = None
     stopped_by: str | None = None  # "max_minutes" when the wall-clock cap ended training (status capped)
     previous_run: str | None = None  # where this dir's previous run was set aside (existing_run=rerun)
-    continued_from: dict | None = None  # {"checkpoint": path, "step": n}: this run continued an earlier one
+    continued_from: dict | None = None  # {"checkpoint", "step", "earlier_wall_time_s"}: this run continued an earlier one
     total_batch: int | None = None  # per device x devices x nodes x accumulation, set when the Trainer exists
     recipe_differences: dict | None = None  # experiment=paper_*: keys the user changed from its recipe (None otherwise)
     extra: dict = field(default_factory=dict)  # keys this version does not know, kept as read

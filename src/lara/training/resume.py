@@ -187,6 +187,15 @@ def _continue(state: RunDirState, current_config: dict, why: str, schedule_may_c
                     warn=True)
 
 
+def earlier_wall_time_s(decision: Decision, state: RunDirState) -> float | None:
+    """The wall time the dir's run recorded before, when this run continues the dir's own last.ckpt
+    (each attempt records the total so far, so it covers every earlier attempt). None when not
+    continuing that checkpoint, or when the earlier attempt recorded none (killed: status running)."""
+    if state.last is None or state.record is None or decision.resume_from != str(state.last.path):
+        return None
+    return state.record.wall_time_s
+
+
 def apply(decision: Decision, state: RunDirState, output_dir: Path) -> str | None:
     """Log the decision and move or delete the previous run's files (global rank zero only touches
     the dir). Returns the name of the generation the files were kept as, if any."""

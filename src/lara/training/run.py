@@ -57,6 +57,7 @@ def train(cfg: DictConfig) -> RunRecord:
         resume.apply(decision, state, output_dir)  # raises ExistingRunError with the options
     if decision.resume_from:
         ckpt_path = check_checkpoint(decision.resume_from)
+    earlier_s = resume.earlier_wall_time_s(decision, state)
 
     record = RunRecord(
         status="running",
@@ -69,9 +70,12 @@ def train(cfg: DictConfig) -> RunRecord:
         output_dir=str(output_dir.resolve()),
         continued_from=None if ckpt_path is None else {
             "checkpoint": str(ckpt_path),
-            "step": state.last.step if state.last is not None and Path(ckpt_path) == state.last.path else None},
+            "step": state.last.step if state.last is not None and Path(ckpt_path) == state.last.path else None,
+            "earlier_wall_time_s": earlier_s},
     )
-    start = time.time()
+    # wall_time_s counts the earlier attempts this run continues, so a sweep page gives what a point
+    # cost, not its last attempt; fit_time_s stays this attempt's.
+    start = time.time() - (earlier_s or 0.0)
     try:
         dm, module = build(cfg, choices)
     except BaseException as e:  # noqa: BLE001 - a finished run in the dir is left as it was
