@@ -20,7 +20,7 @@ from lara.data.datamodule import BevDataModule, EpochShuffle
 from lara.training.checkpoints import CheckpointOnSigterm, ResumeState, checkpoint_callbacks
 from lara.training.module import BEST_MONITOR
 from lara.training.record import RunRecord
-from lara.training.resume import Decision, LastCheckpoint, RunDirState, decide, earlier_wall_time_s
+from lara.training.resume import LastCheckpoint, RunDirState, decide, earlier_wall_time_s
 
 RUN = Path("/runs/x")
 LAST = RUN / "checkpoints" / "last.ckpt"
@@ -63,12 +63,11 @@ def test_a_checkpoint_of_another_config_or_a_truncated_one_is_refused_naming_fil
 def test_a_continued_run_counts_the_wall_time_its_dir_recorded_before():
     state = RunDirState(RunRecord(status="interrupted", wall_time_s=100.0), ("checkpoints", "metrics.json"),
                         LastCheckpoint(LAST, 20, {"seed": 0, "ckpt_path": None}))
-    assert earlier_wall_time_s(decision(state), state) == 100.0
-    assert earlier_wall_time_s(decision(state, existing_run="rerun"), state) is None  # a fresh start
-    other = Decision("run", "resuming another file", resume_from="/elsewhere/last.ckpt")
-    assert earlier_wall_time_s(other, state) is None
+    assert earlier_wall_time_s(state, decision(state).resume_from) == 100.0
+    assert earlier_wall_time_s(state, decision(state, existing_run="rerun").resume_from) is None  # a fresh start
+    assert earlier_wall_time_s(state, "/elsewhere/last.ckpt") is None  # resuming another file
     killed = interrupted("running")  # a killed run recorded no wall time
-    assert decision(killed).resume_from == str(LAST) and earlier_wall_time_s(decision(killed), killed) is None
+    assert decision(killed).resume_from == str(LAST) and earlier_wall_time_s(killed, decision(killed).resume_from) is None
 
 
 def test_ckpt_path_last():

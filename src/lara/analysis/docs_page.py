@@ -20,7 +20,6 @@ from lara.analysis.runs import Run, load_runs, parse_overrides
 from lara.paths import REPO
 
 
-
 def git_commit(repo: Path = REPO) -> str:
     """The checkout's commit, with `+ uncommitted changes` when its tracked files differ from it.
     Changes under docs/ do not count: they cannot change a measurement, and the pages these tools

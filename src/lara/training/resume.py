@@ -187,11 +187,16 @@ def _continue(state: RunDirState, current_config: dict, why: str, schedule_may_c
                     warn=True)
 
 
-def earlier_wall_time_s(decision: Decision, state: RunDirState) -> float | None:
+def continues_own_last(state: RunDirState, ckpt_path) -> bool:
+    """Whether `ckpt_path` (the checkpoint this run starts from, if any) is the dir's own last.ckpt."""
+    return ckpt_path is not None and state.last is not None and Path(ckpt_path) == state.last.path
+
+
+def earlier_wall_time_s(state: RunDirState, ckpt_path) -> float | None:
     """The wall time the dir's run recorded before, when this run continues the dir's own last.ckpt
     (each attempt records the total so far, so it covers every earlier attempt). None when not
     continuing that checkpoint, or when the earlier attempt recorded none (killed: status running)."""
-    if state.last is None or state.record is None or decision.resume_from != str(state.last.path):
+    if not continues_own_last(state, ckpt_path) or state.record is None:
         return None
     return state.record.wall_time_s
 

@@ -57,7 +57,7 @@ def train(cfg: DictConfig) -> RunRecord:
         resume.apply(decision, state, output_dir)  # raises ExistingRunError with the options
     if decision.resume_from:
         ckpt_path = check_checkpoint(decision.resume_from)
-    earlier_s = resume.earlier_wall_time_s(decision, state)
+    earlier_s = resume.earlier_wall_time_s(state, ckpt_path)
 
     record = RunRecord(
         status="running",
@@ -70,7 +70,7 @@ def train(cfg: DictConfig) -> RunRecord:
         output_dir=str(output_dir.resolve()),
         continued_from=None if ckpt_path is None else {
             "checkpoint": str(ckpt_path),
-            "step": state.last.step if state.last is not None and Path(ckpt_path) == state.last.path else None,
+            "step": state.last.step if resume.continues_own_last(state, ckpt_path) else None,
             "earlier_wall_time_s": earlier_s},
     )
     # wall_time_s counts the earlier attempts this run continues, so a sweep page gives what a point
