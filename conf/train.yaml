@@ -28,6 +28,8 @@ resume_finished: true      # in a sweep, skip a point whose output dir already h
 existing_run: refuse       # a single run into a dir that holds a finished run: refuse | continue | rerun | overwrite
 fail_for_test: false       # tests: raise right after setup to exercise the failure path
 matmul_precision: high     # torch.set_float32_matmul_precision (TF32 on Ampere+ GPUs)
+memory_limit_gib: auto     # refuse sizes whose attention scores for one step (estimated) exceed this many GiB:
+                           # auto = this machine's memory (on a GPU, set the GPU's), null = no check
 
 learned_embedding_init_std: 1.0  # N(0, std) start of the learned camera-index embedding and BEV query
                                  # (official code: torch.randn, std 1)
@@ -91,7 +93,7 @@ hydra:
         # Keys that do not change a point's result stay out of its dir name, so re-running a sweep
         # with another logger or without progress bars still finds (and skips) its finished points.
         exclude_keys: [sweep, launcher, hydra.sweep.dir, data.dataroot, logger, logger.mode,
-                       trainer.enable_progress_bar, hydra.launcher.partition, resume_finished]
+                       trainer.enable_progress_bar, hydra.launcher.partition, resume_finished, memory_limit_gib]
   job_logging:
     root:
       level: INFO

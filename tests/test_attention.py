@@ -269,7 +269,7 @@ def test_bad_checkpoints_are_named(tmp_path):
     torch.save({"state_dict": {"model.fc.weight": torch.zeros(2, 2)}, "lara_config": {"seed": 0}}, other)
     with pytest.raises(ValueError, match="ckpt_path: .*other.ckpt has no LaRa input cross-attention"):
         attention_study(other, tmp_path / "b")
-    with pytest.raises(FileNotFoundError, match="ckpt_path: no checkpoint file"):
+    with pytest.raises(ValueError, match="ckpt_path: no checkpoint file"):  # ConfigError: one line from the CLI
         attention_study(tmp_path / "missing.ckpt", tmp_path / "c")
 
 

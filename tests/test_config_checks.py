@@ -14,7 +14,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from helpers import CONF, REPO, compose
-from lara.config_checks import ConfigError, check_eval_overrides, checkpoint_identity, config_problems, validate_config
+from lara.config_checks import ConfigError, attention_score_gib, check_eval_overrides, checkpoint_identity, config_problems, validate_config
 
 PYTHON = sys.executable
 ENV = {**os.environ, "PYTHONPATH": str(REPO / "src"), "WANDB_MODE": "disabled"}
@@ -128,7 +128,45 @@ SHIPPED = (
 
 @pytest.mark.parametrize("overrides", SHIPPED, ids=lambda o: " ".join(o) or "default")
 def test_every_shipped_config_and_sweep_point_passes(overrides):
-    assert config_problems(compose(overrides)) == []
+    cfg = compose(overrides)
+    if OmegaConf.is_missing(cfg.data, "dataroot"):  # nuScenes: the user's folder
+        cfg = compose([*overrides, "data.dataroot=/path/to/nuscenes"])
+    assert config_problems(cfg) == []
+
+
+def test_a_value_the_user_must_give_is_named_alone():
+    assert config_problems(compose(["data=nuscenes"])) == [
+        "data.dataroot=???: must be set on the command line (data.dataroot=<value>)"]
+
+
+def test_a_run_without_an_end_is_refused_and_one_with_a_time_limit_is_not():
+    unbounded = ["experiment=tiny", "trainer.max_steps=-1"]
+    for epochs in ("null", "-1"):
+        problems = config_problems(compose([*unbounded, f"trainer.max_epochs={epochs}"]))
+        assert len(problems) == 1 and problems[0].startswith(f"trainer.max_epochs={epochs}: ") and "no end" in problems[0]
+    assert config_problems(compose([*unbounded, "trainer.max_epochs=null", "max_minutes=5"])) == []
+    assert config_problems(compose([*unbounded, "trainer.max_epochs=3"])) == []
+
+
+def test_sizes_whose_attention_cannot_fit_in_memory_are_refused_unless_the_user_overrides():
+    # experiment=tiny: 6 cameras x 4 x 8 tokens, a 10 x 10 query grid, batch 2, 1 self-attention layer
+    # with 2 heads: N = 100,000 latents need 2 x 100,000^2 self-attention scores a sample, kept twice
+    # in fp32: 2 x 2e10 x 8 B = 298 GiB, with the cross-attention and decoder terms.
+    expected = attention_score_gib(batch=2, cameras=6, image_hw=(32, 64), num_latents=100_000, layers=1,
+                                   cross_heads=1, self_heads=2, decoder_heads=2, queries=100)
+    assert 2 * 2 * 100_000**2 * 8 / 1024**3 < expected < 2 * (2 * 100_000**2 + 200 * 100_000 + 192 * 100_000) * 8 / 1024**3 + 1
+    problems = config_problems(compose(["experiment=tiny", "latents.N=100000", "memory_limit_gib=64"]))
+    assert len(problems) == 1 and problems[0].startswith("latents.N=100000: ")
+    assert f"{expected:,.1f} GiB" in problems[0] and "memory_limit_gib (64.0 GiB)" in problems[0]
+    assert config_problems(compose(["experiment=tiny", "latents.N=100000", "memory_limit_gib=null"])) == []
+    assert config_problems(compose(["experiment=tiny", "latents.N=1000", "memory_limit_gib=64"])) == []
+    assert config_problems(compose(["experiment=tiny", "memory_limit_gib=big"]))[0].startswith("memory_limit_gib='big'")
+
+
+def test_a_cache_dir_that_is_a_file_is_named(tmp_path):
+    (tmp_path / "afile").write_text("")
+    problems = config_problems(compose(["experiment=tiny", f"data.cache_dir={tmp_path / 'afile' / 'sub'}"]))
+    assert problems == [f"data.cache_dir='{tmp_path / 'afile' / 'sub'}': must be a folder, and {tmp_path / 'afile'} is a file"]
 
 
 def test_the_checks_import_no_torch():

@@ -61,8 +61,9 @@ def test_reruns_into_a_finished_dir_lose_nothing(tmp_path):
     base = ["experiment=tiny", "logger=none", "trainer.enable_progress_bar=false", f"hydra.run.dir={run}"]
 
     def files():
-        return {str(p.relative_to(run)): p.read_bytes() for p in run.rglob("*") if p.is_file() and p.name != "train.log"
-                and ".hydra" not in p.parts}
+        # run.lock names its last holder: each process writes its pid there
+        return {str(p.relative_to(run)): p.read_bytes() for p in run.rglob("*") if p.is_file()
+                and p.name not in ("train.log", "run.lock") and ".hydra" not in p.parts}
 
     run_cli(base, tmp_path)
     first = files()

@@ -205,4 +205,4 @@ def test_last_checkpoint_follows_the_run_after_the_best_one(tmp_path):
     assert torch.load(best.best_model_path, weights_only=True)["epoch"] == 0
     last = torch.load(tmp_path / "last.ckpt", weights_only=True)
     assert last["global_step"] == trainer.global_step == 6
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["best-epoch=0-step=2.ckpt", "last.ckpt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["best-epoch0-step2.ckpt", "last.ckpt"]

@@ -49,6 +49,8 @@ def show(value) -> str:
     """A value as the user would write it on the command line (strings quoted)."""
     if isinstance(value, (DictConfig, ListConfig)):
         value = OmegaConf.to_container(value, resolve=True)
+    if value is None:
+        return "null"
     return repr(value) if isinstance(value, str) else str(value)
 
 
@@ -128,6 +130,9 @@ def validate_config(cfg: DictConfig) -> None:
 def config_problems(cfg: DictConfig) -> list[str]:
     """The `key=value: allowed` lines of validate_config (empty: the config is valid)."""
     p = Problems(cfg)
+    missing = _missing_keys(cfg)
+    if missing:  # `???` in a config file: the user must give it (data=nuscenes: data.dataroot)
+        return [f"{key}=???: must be set on the command line ({key}=<value>)" for key in missing]
     p.integer("seed", 0, MAX_SEED, why=" (numpy / Lightning seeds are uint32)")
     p.number("max_minutes", 0, above=True, optional=True, why=" (null: no time limit)")
     p.boolean("run_test")
@@ -143,7 +148,104 @@ def config_problems(cfg: DictConfig) -> list[str]:
               "inside its warm-up)")
     p.integer("callbacks.image_every_n_val", 1)
     _check_distance_bands(p)
+    _check_cache_dir(p)
+    _check_step_memory(p, grid_shape)
     return p.lines
+
+
+def _missing_keys(cfg: DictConfig) -> list[str]:
+    """Dotted keys whose value is the mandatory-value marker `???` (the hydra node is Hydra's own)."""
+    missing = []
+
+    def walk(node, prefix: str) -> None:
+        for key in node.keys() if isinstance(node, DictConfig) else range(len(node)):
+            dotted = f"{prefix}.{key}" if prefix else str(key)
+            if dotted == "hydra":
+                continue
+            if OmegaConf.is_missing(node, key):
+                missing.append(dotted)
+                continue
+            child = node._get_node(key)
+            if isinstance(child, (DictConfig, ListConfig)) and not child._is_interpolation() and not child._is_none():
+                walk(child, dotted)
+
+    walk(cfg, "")
+    return missing
+
+
+def _check_cache_dir(p: Problems) -> None:
+    """data.cache_dir must be a folder that can be made (a file there fails only when the cache is written)."""
+    try:
+        path = p.get("data.cache_dir")
+    except Exception:  # noqa: BLE001 - an interpolation that needs Hydra's runtime (the Python API): not checked here
+        return
+    if path is _ABSENT or path is None:
+        return
+    path = Path(str(path)).expanduser().absolute()
+    ancestor = next((a for a in (path, *path.parents) if a.exists()), None)
+    if ancestor is not None and not ancestor.is_dir():
+        p.add("data.cache_dir", str(path), f"must be a folder, and {ancestor} is a file")
+
+
+# Bytes of one attention score (fp32), kept twice for the backward pass (logits and probabilities).
+SCORE_BYTES = 2 * 4
+GIB = 1024**3
+
+
+def machine_memory_gib() -> float:
+    """This machine's physical memory."""
+    import os
+
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / GIB
+
+
+def attention_score_gib(*, batch: int, cameras: int, image_hw, num_latents: int, layers: int, cross_heads: int,
+                        self_heads: int, decoder_heads: int, queries: int) -> float:
+    """The attention scores of one training step, as if materialised (the math path of
+    scaled_dot_product_attention, which an attention bias or a mask takes on the CPU): an upper
+    bound of what the fused kernels hold, and the size that sets the step's time in any case.
+
+    input cross-attention cross_heads x N x tokens, L self-attention layers self_heads x N x N,
+    decoder decoder_heads x queries x N; tokens = cameras x (H / 8) x (W / 8).
+    """
+    tokens = cameras * (image_hw[0] // ENCODER_STRIDE) * (image_hw[1] // ENCODER_STRIDE)
+    scores = (cross_heads * num_latents * tokens + layers * self_heads * num_latents**2
+              + decoder_heads * queries * num_latents)
+    return batch * scores * SCORE_BYTES / GIB
+
+
+def _check_step_memory(p: Problems, grid_shape) -> None:
+    """Refuse sizes whose attention alone cannot fit in memory (a step that would swap for minutes,
+    and a SIGTERM that waits for the step to end); memory_limit_gib overrides the machine's size."""
+    limit = p.get("memory_limit_gib")
+    if limit is _ABSENT or limit is None:
+        return
+    if limit == "auto":
+        limit, source = machine_memory_gib(), "this machine's memory"
+    elif is_number(limit) and limit > 0:
+        source = "memory_limit_gib"
+    else:
+        p.add("memory_limit_gib", limit, "must be auto (this machine's memory), a number of GiB > 0, or null (no check)")
+        return
+    values = {k: p.get(k) for k in ("data.batch_size", "latents.N", "latents.L", "latents.cross_heads",
+                                    "latents.self_heads", "decoder.heads", "decoder.query_downsample")}
+    size = p.get("data.image_size")
+    if grid_shape is None or not all(is_int(v) and v >= 0 for v in values.values()) or not (
+            isinstance(size, ListConfig) and len(size) == 2 and all(is_int(v) for v in size)):
+        return  # an invalid size is reported by its own check
+    cameras = p.get("data.cameras")
+    q = max(values["decoder.query_downsample"], 1)
+    gib = attention_score_gib(
+        batch=values["data.batch_size"], cameras=len(cameras) if isinstance(cameras, ListConfig) else 6,
+        image_hw=tuple(size), num_latents=values["latents.N"], layers=values["latents.L"],
+        cross_heads=values["latents.cross_heads"], self_heads=values["latents.self_heads"],
+        decoder_heads=values["decoder.heads"], queries=(grid_shape[0] // q) * (grid_shape[1] // q))
+    if gib > limit:
+        p.add("latents.N", values["latents.N"], (
+            f"the attention of one training step needs about {gib:,.1f} GiB (scores of the input, self- and "
+            f"decoder attention at data.batch_size={values['data.batch_size']}), more than {source} ({limit:,.1f} "
+            "GiB): use fewer latents, heads or queries, a smaller batch, or memory_limit_gib=<GiB> / null if "
+            "you know the kernels hold less"))
 
 
 def _check_grid(p: Problems) -> tuple[int, int] | None:
@@ -256,9 +358,11 @@ def _check_trainer(p: Problems) -> int | None:
     """Checks the trainer's counts; returns trainer.max_steps when valid."""
     max_steps = p.integer("trainer.max_steps", 1, also=(-1,), why=" (-1: bounded by max_epochs)")
     max_epochs = p.integer("trainer.max_epochs", 1, also=(-1,), optional=True)
-    if max_steps == -1 and max_epochs == -1 and not p.get("max_minutes"):
-        p.add("trainer.max_epochs", max_epochs, "with trainer.max_steps=-1 and no max_minutes the run never "
-              "ends: set one of them")
+    unbounded_epochs = max_epochs == -1 or (max_epochs is None and p.get("trainer.max_epochs") is None)
+    if max_steps == -1 and unbounded_epochs and not p.get("max_minutes"):
+        # Lightning would train 1,000 epochs for max_epochs=null (with a warning), forever for -1
+        p.add("trainer.max_epochs", p.get("trainer.max_epochs"), "with trainer.max_steps=-1 and no max_minutes "
+              "the run has no end: set trainer.max_steps, trainer.max_epochs or max_minutes")
     devices = p.get("trainer.devices")
     if is_int(devices) and devices < 1 and devices != -1:
         p.add("trainer.devices", devices, "must be an integer >= 1, or -1 (every device), or a list of ids")

@@ -8,7 +8,7 @@ from pathlib import Path
 import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
-from lara.config_checks import check_eval_overrides, checkpoint_identity
+from lara.config_checks import ConfigError, check_eval_overrides, checkpoint_identity
 from lara.evaluation.rig import PerturbedRig, kept_camera_indices
 from lara.training.build import build_datamodule, build_module, trainer_kwargs
 from lara.training.callbacks import BevExampleImages
@@ -26,7 +26,7 @@ def checkpoint_config(ckpt_path, ckpt: dict, *, data=None, grid=None, data_updat
     """
     train_cfg = ckpt.get("lara_config")
     if not train_cfg:
-        raise ValueError(f"ckpt_path: {ckpt_path} has no lara_config (not written by src/train.py)")
+        raise ConfigError(f"ckpt_path: {ckpt_path} has no lara_config (not written by src/train.py)")
     run_cfg = OmegaConf.create(train_cfg)
     if run_cfg.get("encoder_pretraining") is not None:
         # The checkpoint holds the trained encoder: the pretraining cache it started from is not needed.
@@ -46,9 +46,15 @@ def checkpoint_config(ckpt_path, ckpt: dict, *, data=None, grid=None, data_updat
 
 def load_weights(module, ckpt: dict, ckpt_path) -> None:
     """Load a checkpoint's state_dict into a module rebuilt from its config; any mismatch is an error."""
+    own = module.state_dict()
+    wrong = [f"{k} {tuple(v.shape)} in the file, {tuple(own[k].shape)} in the model" for k, v in ckpt["state_dict"].items()
+             if k in own and hasattr(v, "shape") and v.shape != own[k].shape]
+    if wrong:  # the stored config does not describe these weights (edited, or written by another version)
+        raise ConfigError(f"ckpt_path: {ckpt_path} does not match the model its own config builds: {len(wrong)} "
+                          f"tensors differ in shape ({'; '.join(wrong[:3])})")
     missing, unexpected = module.load_state_dict(ckpt["state_dict"], strict=False)
     if missing or unexpected:
-        raise ValueError(f"ckpt_path: {ckpt_path} does not match the model: missing {missing[:5]}, unexpected {unexpected[:5]}")
+        raise ConfigError(f"ckpt_path: {ckpt_path} does not match the model: missing {missing[:5]}, unexpected {unexpected[:5]}")
 
 
 def evaluate_checkpoint(

@@ -15,6 +15,9 @@ import pickle
 import random
 import re
 import signal
+import threading
+from collections.abc import Callable
+from contextlib import contextmanager
 from pathlib import Path
 
 import lightning as L
@@ -23,28 +26,52 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
+from lara.config_checks import ConfigError
 from lara.training.module import BEST_MONITOR
 
 log = logging.getLogger(__name__)
 
+# What a process stopped by SIGTERM exits with (128 + 15, as a shell reports a SIGTERM death):
+# schedulers and wrappers that requeue on it see a preempted job, not a failed one.
+SIGTERM_EXIT = 143
+# A written checkpoint: (trainer, its path) -> None. fit() records the step, epoch and wall time
+# of every last.ckpt in metrics.json, so an interrupted record says what a re-run continues from.
+OnWrite = Callable[[L.Trainer, str], None]
 
-def checkpoint_callbacks(ckpt_dir: Path) -> tuple[ModelCheckpoint, ModelCheckpoint]:
-    """best-{epoch}-{step}.ckpt (best val/iou) and last.ckpt (rewritten at every validation).
 
+class LatestCheckpoint(ModelCheckpoint):
+    """last.ckpt, rewritten at every validation, telling `on_write` each time it is written."""
+
+    def __init__(self, ckpt_dir: Path, on_write: OnWrite | None = None):
+        super().__init__(dirpath=str(ckpt_dir), filename="last", enable_version_counter=False)
+        self.on_write = on_write
+
+    def _save_checkpoint(self, trainer, filepath: str) -> None:
+        super()._save_checkpoint(trainer, filepath)
+        if self.on_write is not None:
+            self.on_write(trainer, filepath)
+
+
+def checkpoint_callbacks(ckpt_dir: Path, on_write: OnWrite | None = None) -> tuple[ModelCheckpoint, ModelCheckpoint]:
+    """best-epoch{E}-step{S}.ckpt (best val/iou) and last.ckpt (rewritten at every validation).
+
+    The best file's name has no "=" (Lightning's default `epoch=5`), so it can be given to a
+    command as it is: Hydra's override parser reads `ckpt_path=.../best-epoch=5-step=3000.ckpt`
+    as a second "=" (such older names work quoted: 'ckpt_path="<file>"').
     Lightning's save_last=True rewrites last.ckpt only when a new best is saved, so after the
     best validation it would lag behind the run; a second callback without a monitor keeps it
     current. fit() also saves it once more when fit ends.
     """
-    best = ModelCheckpoint(dirpath=str(ckpt_dir), filename="best-{epoch}-{step}", monitor=BEST_MONITOR, mode="max")
-    latest = ModelCheckpoint(dirpath=str(ckpt_dir), filename="last", enable_version_counter=False)
-    return best, latest
+    best = ModelCheckpoint(dirpath=str(ckpt_dir), filename="best-epoch{epoch}-step{step}", monitor=BEST_MONITOR,
+                           mode="max", auto_insert_metric_name=False)
+    return best, LatestCheckpoint(ckpt_dir, on_write)
 
 
 def load_checkpoint(path) -> tuple[Path, dict]:
     """(path, loaded checkpoint); a missing or unreadable checkpoint is named before any work starts."""
     p = Path(str(path)).expanduser()
     if not p.is_file():
-        raise FileNotFoundError(f"ckpt_path: no checkpoint file at {p}")
+        raise ConfigError(f"ckpt_path: no checkpoint file at {p}")
     try:
         ckpt = torch.load(p, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:
@@ -52,16 +79,16 @@ def load_checkpoint(path) -> tuple[Path, dict]:
         if not found:  # not a pickle at all (a text file, a truncated file); torch's advice to load it
             # with weights_only=False is not repeated: that is what must not be done with such a file
             reason = str(e).split("WeightsUnpickler error:")[-1].strip().splitlines()[0]
-            raise ValueError(f"ckpt_path: {p} is not a readable checkpoint ({reason})") from None
-        raise ValueError(
+            raise ConfigError(f"ckpt_path: {p} is not a readable checkpoint ({reason})") from None
+        raise ConfigError(
             f"ckpt_path: {p} holds a Python object ({found.group(1)}) that is not a tensor or a plain container; it "
             "was refused without running it (loading such an object can run any code). Checkpoints written by "
             "src/train.py hold none: this file was written by something else."
         ) from None
     except Exception as e:  # corrupt, truncated or not a torch file
-        raise ValueError(f"ckpt_path: {p} is not a readable checkpoint ({type(e).__name__}: {e})") from e
+        raise ConfigError(f"ckpt_path: {p} is not a readable checkpoint ({type(e).__name__}: {e})") from None
     if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
-        raise ValueError(f"ckpt_path: {p} is not a Lightning checkpoint (no state_dict)")
+        raise ConfigError(f"ckpt_path: {p} is not a Lightning checkpoint (no state_dict)")
     return p, ckpt
 
 
@@ -86,6 +113,11 @@ class ResumeState(L.Callback):
       of the epoch's end runs TrainingEpochLoop.on_advance_end once more, incrementing
       `_batches_that_stepped` (the loggers' step) a second time; that is taken back too.
     """
+
+    def __init__(self, expected_step: int | None = None):
+        # the step of the last.ckpt that resume.decide() chose to continue from: the loaded file must
+        # be that one (a file rewritten between the decision and the load is refused, not trained on)
+        self.expected_step = expected_step
 
     def state_dict(self) -> dict:
         np_state = np.random.get_state()
@@ -114,6 +146,11 @@ class ResumeState(L.Callback):
             loop.epoch_progress.total.processed -= 1
             loop.epoch_progress.current.processed -= 1
             loop.epoch_loop._batches_that_stepped -= 1
+        if trainer.ckpt_path and self.expected_step is not None and trainer.global_step != self.expected_step:
+            raise ConfigError(
+                f"{trainer.ckpt_path} changed after this run chose to continue from it: it held step "
+                f"{self.expected_step}, it now holds step {trainer.global_step}. Another process wrote it; "
+                "nothing was trained. Run the command again once that process has ended.")
         if trainer.ckpt_path:
             log.warning("continuing from step %d (epoch %d) of %s", trainer.global_step, trainer.current_epoch,
                         trainer.ckpt_path)
@@ -139,8 +176,9 @@ class CheckpointOnSigterm(L.Callback):
     saving a checkpoint waits for every rank.
     """
 
-    def __init__(self, last_path: Path):
+    def __init__(self, last_path: Path, on_write: OnWrite | None = None):
         self.last_path = Path(last_path)
+        self.on_write = on_write
         self._signum = None  # submitit's requeue signal, in a submitit job
         self._submitit_handler = None
         self._held_frame = None  # the frame submitit's handler gets once last.ckpt is written
@@ -171,6 +209,8 @@ class CheckpointOnSigterm(L.Callback):
         if not trainer.strategy.reduce_boolean_decision(signalled, all=False):
             return
         trainer.save_checkpoint(self.last_path)
+        if self.on_write is not None:
+            self.on_write(trainer, str(self.last_path))
         name = "SIGTERM" if self._held_frame is None else signal.Signals(self._signum).name
         log.warning("%s: saved %s at step %d; stopping", name, self.last_path, trainer.global_step)
         if self._held_frame is not None:
@@ -181,7 +221,7 @@ class CheckpointOnSigterm(L.Callback):
                 handler(self._signum, frame)  # rank 0: requeue and sys.exit(-1); other ranks return
             except Exception as e:  # noqa: BLE001 - not requeued (timed out too often, scontrol failed)
                 log.warning("submitit did not requeue the job: %s", e)
-        raise SIGTERMException(143)
+        raise SIGTERMException(SIGTERM_EXIT)
 
     def on_exception(self, trainer, pl_module, exception) -> None:
         self._release()
@@ -192,6 +232,31 @@ class CheckpointOnSigterm(L.Callback):
         self._release()
         if held:  # it came after the last batch (final validation): submitit requeues now
             signal.raise_signal(self._signum)
+
+
+@contextmanager
+def sigterm_ends_the_run():
+    """While the block runs, SIGTERM outside a Lightning stage (building the model, between fit and
+    test) ends the run at once with SIGTERMException(143), which train() records as interrupted.
+
+    Inside a stage Lightning composes its own handler with this one (it keeps a handler it finds):
+    there this one does nothing, and Lightning's flag stops the stage at the next batch
+    (CheckpointOnSigterm). A handler someone else set (submitit's, which ignores SIGTERM in its
+    jobs) is left in place, and so is everything off the main thread (signals go to it only).
+    """
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGTERM) != signal.SIG_DFL:
+        yield
+        return
+
+    def handler(signum, frame) -> None:
+        if signal.getsignal(signal.SIGTERM) is handler:  # not inside a Lightning stage's composed handler
+            raise SIGTERMException(SIGTERM_EXIT)
+
+    signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 class KeepCsvRows(L.Callback):

@@ -9,13 +9,14 @@ from pathlib import Path
 import lightning as L
 import torch
 from lightning.pytorch.callbacks import Timer
+from lightning.pytorch.utilities.exceptions import SIGTERMException
 from omegaconf import DictConfig, OmegaConf
 
 from lara.data.datamodule import BevDataModule
 from lara.training.build import build_datamodule, build_logger, build_module, trainer_kwargs
 from lara.training.callbacks import logging_callbacks
-from lara.training.checkpoints import (CheckpointOnSigterm, KeepCsvRows, ResumeState, checkpoint_callbacks,
-                                       csv_rows)
+from lara.training.checkpoints import (SIGTERM_EXIT, CheckpointOnSigterm, KeepCsvRows, OnWrite, ResumeState,
+                                       checkpoint_callbacks, csv_rows)
 from lara.training.module import BevSegmentationModule
 from lara.training.record import RunRecord, clean_metrics
 from lara.training.total_batch import log_total_batch
@@ -35,17 +36,20 @@ def build(cfg: DictConfig, choices: dict) -> tuple[BevDataModule, BevSegmentatio
 
 
 def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm: BevDataModule,
-        module: BevSegmentationModule, ckpt_path: Path | None = None) -> None:
-    """Train `module` as `cfg` says into output_dir/checkpoints (resuming from `ckpt_path`); fills in
-    `record` (steps, speed, metrics, checkpoints)."""
+        module: BevSegmentationModule, ckpt_path: Path | None = None, *, on_write: OnWrite | None = None,
+        expected_step: int | None = None) -> None:
+    """Train `module` as `cfg` says into output_dir/checkpoints (resuming from `ckpt_path`, which must
+    hold `expected_step` when given); fills in `record` (steps, speed, metrics, checkpoints).
+    `on_write(trainer, path)` is told of every last.ckpt written."""
     if cfg.fail_for_test:
         raise RuntimeError("fail_for_test")
     record.num_params = sum(p.numel() for p in module.model.parameters())
 
     ckpt_dir = output_dir / "checkpoints"
     last_path = ckpt_dir / "last.ckpt"
-    checkpoint, latest = checkpoint_callbacks(ckpt_dir)
-    callbacks = [checkpoint, latest, ResumeState(), CheckpointOnSigterm(last_path), *logging_callbacks(cfg)]
+    checkpoint, latest = checkpoint_callbacks(ckpt_dir, on_write)
+    callbacks = [checkpoint, latest, ResumeState(expected_step), CheckpointOnSigterm(last_path, on_write),
+                 *logging_callbacks(cfg)]
     if ckpt_path is not None:  # read before the CSV logger starts (it deletes the file)
         callbacks.append(KeepCsvRows(csv_rows(output_dir / "metrics.csv")))
     logger = build_logger(cfg, output_dir, choices)
@@ -62,9 +66,13 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm:
         record.stopped_by = "max_minutes"
     if not trainer.fast_dev_run:
         trainer.save_checkpoint(last_path)  # the end state, also when max_minutes stopped fit mid-epoch
+        if on_write is not None:
+            on_write(trainer, str(last_path))
+    _stop_if_signalled(trainer, last_path)
     # A time budget can stop mid-epoch: validate the final weights so "final" is the end state.
     if not trainer.fast_dev_run and (not module.history or module.history[-1]["step"] != trainer.global_step):
         trainer.validate(module, datamodule=dm, verbose=False)
+        _stop_if_signalled(trainer, last_path)
 
     record.global_step = int(trainer.global_step)
     record.epochs = int(trainer.current_epoch)
@@ -77,7 +85,16 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm:
     if cfg.run_test and not trainer.fast_dev_run:
         best = checkpoint.best_model_path or None
         trainer.test(module, datamodule=dm, ckpt_path=best, verbose=False, weights_only=True)
+        _stop_if_signalled(trainer, last_path)
         record.test = clean_metrics(module.last_test)
+
+
+def _stop_if_signalled(trainer: L.Trainer, last_path: Path) -> None:
+    """SIGTERM during a stage's last batch ends the stage normally with Lightning's flag set (its loops
+    raise only between batches): stop here, last.ckpt (the end state) is what a re-run continues."""
+    if trainer.received_sigterm:
+        log.warning("SIGTERM: %s holds the end state (step %d); stopping", last_path, trainer.global_step)
+        raise SIGTERMException(SIGTERM_EXIT)
 
 
 def _stopped_by_the_clock(trainer: L.Trainer) -> bool:

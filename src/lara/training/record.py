@@ -35,7 +35,7 @@ FINISHED = ("ok", "capped")
 RESULT_NEUTRAL_KEYS = (
     "name", "sweep_name", "sweep", "launcher", "hydra", "logger", "trainer.enable_progress_bar",
     "data.cache_dir", "data.dataroot", "data.render_processes", "data.num_workers",
-    "resume_finished", "existing_run", "max_minutes", "callbacks.image_every_n_val",
+    "resume_finished", "existing_run", "max_minutes", "callbacks.image_every_n_val", "memory_limit_gib",
     "model",  # conf/model/lara.yaml only interpolates keys that are compared themselves
 )
 HPARAM_KEYS = (

@@ -28,6 +28,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+from hydra.errors import CompactHydraException
 from lightning.pytorch.utilities import rank_zero_only
 
 from lara.training.checkpoints import load_checkpoint
@@ -48,8 +49,9 @@ SCHEDULE_KEYS = ("trainer.max_steps", "trainer.max_epochs")
 NOT_COMPARED = ("ckpt_path",)
 
 
-class ExistingRunError(RuntimeError):
-    """The run dir holds a finished run and the config does not say what to do with it."""
+class ExistingRunError(RuntimeError, CompactHydraException):
+    """The run dir holds a run and the config does not say what to do with it (Hydra prints the
+    message without a traceback)."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,7 @@ class LastCheckpoint:
     step: int | None = None
     config: dict | None = None  # flat_config() of the checkpoint's lara_config
     error: str | None = None  # unreadable (truncated, not a checkpoint): the reason
+    epoch: int | None = None
 
     @classmethod
     def read(cls, path: Path) -> LastCheckpoint:
@@ -68,7 +71,8 @@ class LastCheckpoint:
         except ValueError as e:
             return cls(path, error=str(e))
         config = ckpt.get("lara_config")
-        return cls(path, int(ckpt.get("global_step", 0)), flat_config(config) if isinstance(config, dict) else None)
+        return cls(path, int(ckpt.get("global_step", 0)), flat_config(config) if isinstance(config, dict) else None,
+                   epoch=int(ckpt.get("epoch", 0)))
 
 
 @dataclass(frozen=True)
@@ -78,6 +82,7 @@ class RunDirState:
     record: RunRecord | None  # its metrics.json, if readable
     files: tuple[str, ...]  # the RUN_FILES present (checkpoints/ only when not empty)
     last: LastCheckpoint | None = None  # checkpoints/last.ckpt, when there is one
+    record_error: str | None = None  # metrics.json is there but cannot be read: why (the run is refused)
 
     @classmethod
     def read(cls, output_dir: Path) -> RunDirState:
@@ -87,8 +92,13 @@ class RunDirState:
             if p.is_file() or (p.is_dir() and any(p.iterdir())):
                 present.append(name)
         last = output_dir / "checkpoints" / "last.ckpt"
-        return cls(RunRecord.read_if_any(output_dir / "metrics.json"), tuple(present),
-                   LastCheckpoint.read(last) if last.is_file() else None)
+        record, record_error = None, None
+        if (output_dir / "metrics.json").exists():
+            try:
+                record = RunRecord.read(output_dir / "metrics.json")
+            except (OSError, ValueError) as e:  # damaged, truncated, not a record: never taken for "no run"
+                record_error = str(e) if str(output_dir) in str(e) else f"{output_dir / 'metrics.json'}: {e}"
+        return cls(record, tuple(present), LastCheckpoint.read(last) if last.is_file() else None, record_error)
 
     @property
     def interrupted(self) -> bool:
@@ -114,6 +124,8 @@ def decide(state: RunDirState, current_config: dict, *, multirun: bool, resume_f
     """What to do with the previous run in `run_dir` (`ckpt_path`: the user resumes from that file,
     or "last": from the dir's checkpoints/last.ckpt)."""
     prev = state.record
+    if state.record_error and ckpt_path != "last":
+        return _damaged_record(state, current_config, multirun=multirun, existing_run=existing_run)
     if ckpt_path == "last":
         if state.last is None:
             return Decision("refuse", f"ckpt_path=last: there is no {run_dir / 'checkpoints' / 'last.ckpt'} to "
@@ -164,6 +176,28 @@ def decide(state: RunDirState, current_config: dict, *, multirun: bool, resume_f
         "existing_run=continue (resume it from its checkpoints/last.ckpt), "
         "existing_run=rerun (train again here; its files are kept as checkpoints.previous-N/, metrics.previous-N.json), "
         "existing_run=overwrite (delete its files), or choose another hydra.run.dir."))
+
+
+def _damaged_record(state: RunDirState, current_config: dict, *, multirun: bool, existing_run: str) -> Decision:
+    """metrics.json cannot be read: what the dir held is unknown, so the user says what to do with it."""
+    damaged = f"its record cannot be read ({state.record_error})"
+    if multirun:
+        return Decision("refuse", f"{damaged}. Repair or move that file, or re-run the sweep with "
+                                  "resume_finished=false (the point starts again, its files kept as generation N).")
+    if existing_run == "continue":
+        if state.last is None:
+            return Decision("refuse", f"existing_run=continue: {damaged} and there is no checkpoints/last.ckpt to "
+                                      f"continue from. {FRESH_START}")
+        return _continue(state, current_config, "existing_run=continue, its metrics.json unreadable",
+                         schedule_may_change=True)
+    if existing_run == "rerun":
+        return Decision("run", f"existing_run=rerun: {damaged}; its files are kept", previous="keep", warn=True)
+    if existing_run == "overwrite":
+        return Decision("run", f"existing_run=overwrite: {damaged}; deleting its files", previous="delete", warn=True)
+    return Decision("refuse", (
+        f"{damaged}. Say what to do with the run dir: existing_run=continue (from its checkpoints/last.ckpt, when "
+        "that is readable), existing_run=rerun (train again, its files kept as generation N), "
+        "existing_run=overwrite (delete them), or repair the file."))
 
 
 FRESH_START = ("existing_run=rerun starts this run again from step 0 and keeps the old files as generation N "

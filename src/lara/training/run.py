@@ -16,11 +16,13 @@ import traceback
 from pathlib import Path
 
 from lightning.pytorch.utilities import rank_zero_only
+from lightning.pytorch.utilities.exceptions import SIGTERMException
 from omegaconf import DictConfig, OmegaConf
 
 from lara.config_checks import validate_config
 from lara.training import resume
-from lara.training.checkpoints import check_checkpoint
+from lara.run_lock import hold_run_dir
+from lara.training.checkpoints import SIGTERM_EXIT, check_checkpoint, sigterm_ends_the_run
 from lara.training.context import hydra_context
 from lara.training.fit import build, finish_wandb, fit
 from lara.training.recipe import recipe_differences
@@ -44,8 +46,16 @@ def _checked(cfg: DictConfig) -> Path | None:
 
 def train(cfg: DictConfig) -> RunRecord:
     output_dir, choices, overrides, multirun = hydra_context()
-    metrics_path = output_dir / "metrics.json"
     ckpt_path = _checked(cfg)
+    # One writer per run dir, for the run's whole life (DDP ranks > 0 share rank 0's dir); SIGTERM
+    # before or between Lightning's stages ends the run as one inside them does (interrupted, 143).
+    with hold_run_dir(output_dir, enabled=rank_zero_only.rank == 0), sigterm_ends_the_run():
+        return _train(cfg, output_dir, choices, overrides, multirun, ckpt_path)
+
+
+def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, multirun: bool,
+           ckpt_path: Path | None) -> RunRecord:
+    metrics_path = output_dir / "metrics.json"
     config = result_config(cfg)
     state = resume.RunDirState.read(output_dir)
     decision = resume.decide(state, config, multirun=multirun, resume_finished=bool(cfg.resume_finished),
@@ -58,6 +68,7 @@ def train(cfg: DictConfig) -> RunRecord:
     if decision.resume_from:
         ckpt_path = check_checkpoint(decision.resume_from)
     earlier_s = resume.earlier_wall_time_s(state, ckpt_path)
+    own_last = resume.continues_own_last(state, ckpt_path)
 
     record = RunRecord(
         status="running",
@@ -70,21 +81,33 @@ def train(cfg: DictConfig) -> RunRecord:
         output_dir=str(output_dir.resolve()),
         continued_from=None if ckpt_path is None else {
             "checkpoint": str(ckpt_path),
-            "step": state.last.step if resume.continues_own_last(state, ckpt_path) else None,
+            "step": state.last.step if own_last else None,
             "earlier_wall_time_s": earlier_s},
     )
+    if own_last:  # until this attempt writes a checkpoint, the one it continues is the state to continue from
+        record.global_step, record.epochs = state.last.step, state.last.epoch
+        record.checkpoint_last, record.wall_time_s = str(state.last.path), earlier_s
     # wall_time_s counts the earlier attempts this run continues, so a sweep page gives what a point
     # cost, not its last attempt; fit_time_s stays this attempt's.
     start = time.time() - (earlier_s or 0.0)
     try:
         dm, module = build(cfg, choices)
-    except BaseException as e:  # noqa: BLE001 - a finished run in the dir is left as it was
-        return _failed(record, e, start, metrics_path, multirun, write=not state.finished)
+    except BaseException as e:  # noqa: BLE001 - a finished run (or an unreadable record) is left as it was
+        return _failed(record, e, start, metrics_path, multirun, write=not (state.finished or state.record_error))
     output_dir.mkdir(parents=True, exist_ok=True)
     record.previous_run = resume.apply(decision, state, output_dir)
     record.write(metrics_path)
+
+    def checkpointed(trainer, path: str) -> None:
+        """A SIGKILL loses at most the time since this: the record names the checkpoint a re-run continues."""
+        record.global_step, record.epochs = int(trainer.global_step), int(trainer.current_epoch)
+        record.checkpoint_last = path
+        record.wall_time_s = time.time() - start
+        record.write(metrics_path)
+
     try:
-        fit(cfg, output_dir, choices, record, dm, module, ckpt_path=ckpt_path)
+        fit(cfg, output_dir, choices, record, dm, module, ckpt_path=ckpt_path, on_write=checkpointed,
+            expected_step=state.last.step if own_last else None)
         record.status = "capped" if record.stopped_by else "ok"
     except BaseException as e:  # noqa: BLE001 - recorded, then re-raised or returned
         return _failed(record, e, start, metrics_path, multirun, write=True)
@@ -108,6 +131,17 @@ def capped_note(record: RunRecord, cfg: DictConfig) -> str:
             "their means unless asked (src/report.py --include-capped). Set max_minutes=null to train the full schedule.")
 
 
+def _exit_code(e: BaseException) -> int:
+    """SIGTERM (Lightning's SIGTERMException, with or without its code): 143, as a shell reports a
+    SIGTERM death; Ctrl-C: 130; any other exit: its own non-zero code, else 1."""
+    if isinstance(e, SIGTERMException):
+        return SIGTERM_EXIT
+    if isinstance(e, KeyboardInterrupt):
+        return 130
+    code = getattr(e, "code", None)
+    return code if isinstance(code, int) and code != 0 else 1
+
+
 def _failed(record: RunRecord, e: BaseException, start: float, metrics_path: Path, multirun: bool,
             write: bool) -> RunRecord:
     """Record a failure (when `write`); a sweep point returns it so the sweep goes on, a single run re-raises.
@@ -118,14 +152,21 @@ def _failed(record: RunRecord, e: BaseException, start: float, metrics_path: Pat
     interrupted = isinstance(e, (SystemExit, KeyboardInterrupt))
     record.status = "interrupted" if interrupted else "failed"
     record.error = f"{type(e).__name__}: {e}\n{traceback.format_exc()}"
-    record.wall_time_s = time.time() - start
+    if not (interrupted and record.checkpoint_last):
+        # an interrupted run that wrote a checkpoint keeps that checkpoint's step, epoch and wall time:
+        # what a re-run continues from (the work after it is done again)
+        record.wall_time_s = time.time() - start
     if write:
         metrics_path.parent.mkdir(parents=True, exist_ok=True)
         record.write(metrics_path)
         log.error("run %s: %s (recorded in %s)", record.status, repr(e), metrics_path)
     if interrupted:
-        code = getattr(e, "code", None)
-        raise SystemExit(code if isinstance(code, int) and code != 0 else 1) from e
+        code = _exit_code(e)
+        if write and rank_zero_only.rank == 0:
+            where = (f"re-running the command continues from {record.checkpoint_last} (step {record.global_step})"
+                     if record.checkpoint_last else "no checkpoint was written: re-running the command starts again")
+            log.warning("%s: exit %d; %s", type(e).__name__, code, where)
+        raise SystemExit(code) from e
     if multirun and isinstance(e, Exception):
         return record
     raise e
