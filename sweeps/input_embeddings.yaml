@@ -4,6 +4,7 @@
 #   python src/report.py multirun/input_embeddings
 # Paper: rays 35.4; rays + cam idx + Fourier 34.4; cam idx + Fourier 32.3; Fourier 30.5; PETR 34.8.
 # Total batch 8: data.total_batch of the paper experiments, reached by gradient accumulation on any device count.
+# The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/input_embeddings.yaml
 sweep_name: input_embeddings
 
 hydra:

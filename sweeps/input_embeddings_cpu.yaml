@@ -2,6 +2,7 @@
 # CPU twin of Table 2 (left) + PETR on SimScenes with the CPU demo model.
 #   python src/train.py -m sweep=input_embeddings_cpu             # 10 points, measured 1 h 53 min on 2 cores
 #   python src/report.py multirun/input_embeddings_cpu
+# The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/input_embeddings_cpu.yaml
 defaults:
   - override /experiment: cpu_demo_v1   # the CPU demo these tables were measured with
 sweep_name: input_embeddings_cpu

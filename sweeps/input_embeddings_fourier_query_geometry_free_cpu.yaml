@@ -8,6 +8,7 @@
 #   python src/pretrain_encoder.py      # once: the recipe's pretrained encoder, about 2 min (cached)
 #   python src/train.py -m sweep=input_embeddings_fourier_query_geometry_free_cpu logger=csv    # 9 points, about 1 h 30 min on 2 cores, two at a time (17-23 min a point)
 #   python src/report.py multirun/input_embeddings_fourier_query_geometry_free_cpu --docs docs/results
+# The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/input_embeddings_fourier_query_geometry_free_cpu.yaml
 defaults:
   - override /trainability: pretrained_encoder
   - override /query: fourier

@@ -7,6 +7,7 @@
 #   python src/report.py multirun/input_embeddings_geometry_free_cpu --docs docs/results
 #   python src/rig_transfer.py sweep_dir=multirun/input_embeddings_geometry_free_cpu docs_dir=docs/results
 #   python src/attention.py sweep_dir=multirun/input_embeddings_geometry_free_cpu docs_dir=docs/results   # MSE on overlaps
+# The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/input_embeddings_geometry_free_cpu.yaml
 defaults:
   - override /trainability: pretrained_encoder
 sweep_name: input_embeddings_geometry_free_cpu

@@ -3,6 +3,7 @@
 #   python src/train.py -m sweep=query_embeddings data.dataroot=/path/to/nuscenes launcher=slurm
 # Paper: coords + radial 35.4; coords 35.1; Fourier 30.6; learned 21.8.
 # Total batch 8: data.total_batch of the paper experiments, reached by gradient accumulation on any device count.
+# The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/query_embeddings.yaml
 sweep_name: query_embeddings
 
 hydra:

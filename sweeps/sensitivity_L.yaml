@@ -3,6 +3,7 @@
 #   python src/train.py -m sweep=sensitivity_L data.dataroot=/path/to/nuscenes launcher=slurm
 # Paper: no clear trend in L. The figure gives no numbers; the values below span its range.
 # Total batch 8: data.total_batch of the paper experiments, reached by gradient accumulation on any device count.
+# The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/sensitivity_L.yaml
 sweep_name: sensitivity_L
 
 hydra:

@@ -1,6 +1,7 @@
 # @package _global_
 # CPU twin of Fig. 3 on SimScenes: sensitivity to the self-attention layers L around the CPU demo model.
 #   python src/train.py -m sweep=sensitivity_L_cpu             # 8 points, about 80 min on 2 cores
+# The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/sensitivity_L_cpu.yaml
 sweep_name: sensitivity_L_cpu
 # Each point trains the CPU demo as `python src/train.py` does (same steps, full val and test
 # splits), so every point compares step for step with the default run.

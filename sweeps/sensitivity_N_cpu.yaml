@@ -3,6 +3,7 @@
 # (default N = 128).
 #   python src/train.py -m sweep=sensitivity_N_cpu             # 6 points, about 80 min on 2 cores
 #   python src/report.py multirun/sensitivity_N_cpu
+# The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/sensitivity_N_cpu.yaml
 defaults:
   - override /experiment: cpu_demo_v1   # the CPU demo these tables were measured with
 sweep_name: sensitivity_N_cpu

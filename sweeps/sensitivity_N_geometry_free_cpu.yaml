@@ -5,6 +5,7 @@
 #   python src/pretrain_encoder.py      # once: the recipe's pretrained encoder, about 2 min (cached)
 #   python src/train.py -m sweep=sensitivity_N_geometry_free_cpu logger=csv    # 9 points, about 2 h on 2 cores, two at a time (measured: 189 min of point time)
 #   python src/report.py multirun/sensitivity_N_geometry_free_cpu --docs docs/results
+# The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/sensitivity_N_geometry_free_cpu.yaml
 defaults:
   - override /trainability: pretrained_encoder
 sweep_name: sensitivity_N_geometry_free_cpu

@@ -5,6 +5,7 @@
 #   python src/report.py multirun/settings_visibility
 # Paper (nuScenes val): Setting 2 vis>0 35.4, Setting 1 vis>40 41.4, Setting 2 vis>40 38.9.
 # Total batch 8: data.total_batch of the paper experiments, reached by gradient accumulation on any device count.
+# The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/settings_visibility.yaml
 sweep_name: settings_visibility
 
 hydra:

@@ -3,6 +3,7 @@
 # The paper's Setting 1 / 2 grids (400 x 200, 200 x 200 cells) are out of a CPU budget, so only the
 # visibility axis is reproduced here; the paper column shows the Setting 2 numbers.
 #   python src/train.py -m sweep=settings_visibility_cpu          # 4 points, about 45 min on 2 cores
+# The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/settings_visibility_cpu.yaml
 sweep_name: settings_visibility_cpu
 # Each point trains the CPU demo as `python src/train.py` does (same steps, full val and test
 # splits), so every point compares step for step with the default run.

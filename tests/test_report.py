@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from helpers import REPO, run_cli
+from helpers import REPO, run_cli, write_run
 from lara.analysis.paper import PAPER_IOU
 from lara.analysis.report import is_numeric, summarise, to_markdown, to_mermaid, write_report
 from lara.analysis.runs import load_runs, parse_overrides, swept_keys
@@ -23,24 +23,6 @@ def no_sweep_files(tmp_path, monkeypatch):
     sweeps.mkdir()
     monkeypatch.setattr("lara.analysis.report.SWEEPS_DIR", sweeps)
     return sweeps
-
-
-def write_run(root: Path, overrides: list[str], iou: float | None, status: str = "ok",
-              sweep_name: str = "input_embeddings", error: str | None = None, steps: int = 2500) -> Path:
-    run_dir = root / ",".join(overrides)
-    run_dir.mkdir(parents=True)
-    metrics = {
-        "status": status,
-        "error": error,
-        "overrides": overrides,
-        "sweep_name": sweep_name,
-        "best": None if iou is None else {"val/iou": iou, "val/iou_vis40": iou + 0.02},
-        "final": None if iou is None else {"val/iou": iou - 0.01},
-        "test": None,
-        "global_step": None if iou is None else steps,
-    }
-    (run_dir / "metrics.json").write_text(json.dumps(metrics))
-    return run_dir
 
 
 @pytest.fixture
@@ -166,6 +148,18 @@ def test_run_with_ok_status_but_no_metric_is_an_error(tmp_path):
     write_run(tmp_path, ["input_emb=rays", "seed=0"], None, status="ok")
     with pytest.raises(ValueError, match="best.val/iou"):
         summarise(load_runs(tmp_path))
+
+
+def test_a_damaged_record_is_named_and_the_rest_reported(embedding_sweep, tmp_path):
+    bad = embedding_sweep / "input_emb=rays,seed=0" / "metrics.json"
+    bad.write_text("[1, 2]")  # valid JSON, not a record; no .hydra dir says which point it was
+    out = write_report(embedding_sweep, tmp_path / "out")
+    rows = {r.label: r for r in out["summary"].rows}
+    assert list(rows) == ["rays", "fourier", "petr"] and rows["rays"].values == [34.0]
+    text = out["markdown"].read_text()
+    assert "5 runs in the sweep: 2 ok, 1 failed, 1 missing, 1 damaged." in text
+    assert f"### Damaged records (left out: re-run their points, or mend the files)\n\n- {bad}: missing 'status' " \
+           "or 'overrides' (keys: list)" in text
 
 
 def test_empty_or_absent_dir_fails_clearly(tmp_path):

@@ -185,6 +185,17 @@ def test_report_of_the_tiny_sweep(tiny_sweep, tmp_path):
 
 
 @pytest.mark.slow  # a multirun sweep in a subprocess
+def test_findings_of_the_tiny_sweep(tiny_sweep, tmp_path):
+    """A claim on a real sweep's records: its failed point has no run to pair with."""
+    findings = tmp_path / "sweeps" / "findings"
+    findings.mkdir(parents=True)
+    (findings / "tiny.yaml").write_text("findings:\n  - above: ['False', 'True']\n")
+    text = write_report(tiny_sweep, tmp_path / "out", sweeps_dir=tmp_path / "sweeps")["markdown"].read_text()
+    assert "| True | — (row True has no finished run) | 0 | — | — |" in text  # minus the reference row, False
+    assert "| False above True | — | — | 0 | — | undecided: row True has no finished run |" in text
+
+
+@pytest.mark.slow  # a multirun sweep in a subprocess
 def test_rerun_fills_in_only_the_missing_point(tiny_sweep, tmp_path):
     import shutil
 

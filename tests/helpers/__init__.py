@@ -1,4 +1,5 @@
-"""Helpers shared by the test modules: paths and config composition, CLI runs, the nuScenes fixture.
+"""Helpers shared by the test modules: paths and config composition, CLI runs, the nuScenes fixture,
+hand-made run records.
 
 Test modules import them from here (`from helpers import compose, run_cli`); pytest fixtures stay
 in tests/conftest.py.
@@ -6,9 +7,10 @@ in tests/conftest.py.
 
 from helpers.cli import only_run_dir, run_cli, train_one_step
 from helpers.config import CONF, REPO, compose, compose_train, hydra_job
+from helpers.records import write_run
 from helpers.nuscenes_fixture import FIXTURE, KEYFRAME, SHARED, make_dataroot, require_fixture
 
 __all__ = [
     "CONF", "FIXTURE", "KEYFRAME", "REPO", "SHARED", "compose", "compose_train", "hydra_job", "make_dataroot", "only_run_dir",
-    "require_fixture", "run_cli", "train_one_step",
+    "require_fixture", "run_cli", "train_one_step", "write_run",
 ]

@@ -3,8 +3,10 @@
 Runs are read as records (lara.analysis.runs, lara.training.record): the keys that vary between
 runs, other than the seed, are the swept keys; the runs sharing their values form one row
 (mean ± sample std over seeds). Only `status == "ok"` runs enter the mean (and, if asked, runs
-stopped by max_minutes, status capped, which are otherwise counted and listed); failed runs
-and points that never wrote a result are counted so a broken sweep is visible, not hidden.
+stopped by max_minutes, status capped, which are otherwise counted and listed); failed runs,
+points that never wrote a result and records that cannot be read (damaged) are counted so a
+broken sweep is visible, not hidden. Under the table: each row's difference from the reference
+row, paired by seed, and the verdicts of the sweep's findings (lara.analysis.findings).
 
 IoUs are stored as fractions and reported in percent, like the paper. The paper's nuScenes
 numbers sit in `PAPER_IOU`, keyed by (swept key, value), so the CPU-scale twin of a sweep gets
@@ -20,15 +22,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lara.analysis.curves import curves_markdown, plot_curves, step_matched
-from lara.analysis.docs_page import write_docs_page
+from lara.analysis.docs_page import write_docs_page, write_page
+from lara.analysis.findings import SweepFindings, all_findings, all_findings_markdown, findings_markdown, judge_sweep
 from lara.analysis.paper import PAPER_FINDINGS, PAPER_IOU
 from lara.analysis.runs import (
+    DAMAGED,
     Run,
+    counted_statuses,
     format_pm,
     is_number,
     load_runs,
     mean_std,
+    metric_percent,
     not_started,
+    placed,
     setting_label,
     setting_of,
     setting_sort_key,
@@ -102,6 +109,8 @@ class Summary:
     capped: list[Run] = field(default_factory=list)  # stopped by max_minutes
     include_capped: bool = False  # whether the capped runs are in the means
     beside: list[Beside] = field(default_factory=list)  # other sweeps' columns (beside_sweep)
+    damaged: list[Run] = field(default_factory=list)  # metrics.json files that cannot be read
+    findings: SweepFindings | None = None  # paired differences and the claims' verdicts (lara.analysis.findings)
 
     @property
     def key_label(self) -> str:
@@ -121,13 +130,13 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
     Runs stopped by max_minutes (status capped) did not train their schedule: they stay out of
     the means unless `include_capped`, and the report says how many it left out.
     """
-    counted = ("ok", "capped") if include_capped else ("ok",)
+    counted = counted_statuses(include_capped)
     if not runs:
         raise ValueError(f"sweep {name!r}: no runs found (no metrics.json and no .hydra dirs)")
     keys = swept_keys(runs) if keys is None else keys
     secondary = metric.rsplit("/", 1)[0] + "/iou_vis40" if metric.endswith("/iou") else None
     groups: dict[tuple, list[Run]] = {}
-    for run in runs:
+    for run in placed(runs):
         setting = setting_of(run, keys)
         groups.setdefault(setting, []).append(run)
     rows = []
@@ -137,10 +146,7 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
         values, extra = [], []
         steps = [int(r.record.global_step) for r in ok if r.record.global_step is not None]
         for r in ok:
-            v = r.record.metric(metric)
-            if v is None:
-                raise ValueError(f"{r.path / 'metrics.json'}: status {r.status} but no {metric!r}")
-            values.append(100.0 * v)
+            values.append(metric_percent(r, metric))
             s = r.record.metric(secondary) if secondary else None
             if s is not None:
                 extra.append(100.0 * s)
@@ -162,10 +168,11 @@ def summarise(runs: list[Run], metric: str = DEFAULT_METRIC, name: str = "sweep"
         keys=keys,
         rows=rows,
         failed=[r for r in runs if r.status == "failed"],
-        missing=[r for r in runs if r.status not in ("ok", "capped", "failed")],
+        missing=[r for r in runs if r.status not in ("ok", "capped", "failed", DAMAGED)],
         num_runs=len(runs),
         capped=[r for r in runs if r.status == "capped"],
         include_capped=include_capped,
+        damaged=[r for r in runs if r.status == DAMAGED],
     )
 
 
@@ -179,7 +186,7 @@ def beside_sweep(root: str | Path, summary: Summary, include_capped: bool = Fals
     # Its settings must be ours: it sweeps no key we do not (one finished setting sweeps none),
     # and every run names each of our keys.
     extra = [k for k in swept_keys(runs) if k not in summary.keys]
-    unnamed = sorted({k for r in runs for k in summary.keys if k not in r.overrides})
+    unnamed = sorted({k for r in placed(runs) for k in summary.keys if k not in r.overrides})
     if extra or unnamed:
         raise ValueError(f"--beside {root}: {name} sweeps {swept_keys(runs)}"
                          + (f", runs without {unnamed}" if unnamed else "")
@@ -191,9 +198,11 @@ def beside_sweep(root: str | Path, summary: Summary, include_capped: bool = Fals
 def run_counts(summary: Summary) -> str:
     """'12 runs in the sweep: 10 ok, 2 missing': the not-started and unfinished points are in the
     total, so the sentence says how many of them have a result."""
-    ok = summary.num_runs - len(summary.capped) - len(summary.failed) - len(summary.missing)
+    ok = (summary.num_runs - len(summary.capped) - len(summary.failed) - len(summary.missing)
+          - len(summary.damaged))
     parts = [f"{ok} ok"] + [f"{len(runs)} {what}" for runs, what in
-                            ((summary.capped, "capped"), (summary.failed, "failed"), (summary.missing, "missing"))
+                            ((summary.capped, "capped"), (summary.failed, "failed"), (summary.missing, "missing"),
+                             (summary.damaged, "damaged"))
                             if runs]
     return f"{summary.num_runs} runs in the sweep: {', '.join(parts)}"
 
@@ -222,6 +231,8 @@ def to_markdown(summary: Summary) -> str:
     notes = [PAPER_FINDINGS[k] for k in summary.keys if k in PAPER_FINDINGS]
     if notes:
         lines += ["", *(f"Note: {n}." for n in notes)]
+    if summary.findings is not None:
+        lines += ["", findings_markdown(summary.findings).rstrip("\n")]
     if summary.capped:
         lines += ["", "### Runs stopped by max_minutes (status capped)", ""]
         if summary.include_capped:
@@ -244,6 +255,9 @@ def to_markdown(summary: Summary) -> str:
         for run in summary.missing:
             overrides = " ".join(f"{k}={v}" for k, v in run.overrides.items())
             lines.append(f"- `{overrides}` ({run.status})")
+    if summary.damaged:
+        lines += ["", "### Damaged records (left out: re-run their points, or mend the files)", ""]
+        lines += [f"- {run.problem.splitlines()[0]}" for run in summary.damaged]
     return "\n".join(lines) + "\n"
 
 
@@ -410,6 +424,7 @@ def write_report(root: str | Path, out_dir: str | Path | None = None, metric: st
         runs += not_started(runs, sweep_grid(name, sweeps_dir), root)
     summary = summarise(runs, metric=metric, name=name, include_capped=include_capped)
     summary.beside = [beside_sweep(other, summary, include_capped=include_capped) for other in beside]
+    summary.findings = judge_sweep(runs, name, sweeps_dir, metric=metric, include_capped=include_capped)
     out = Path(out_dir) if out_dir is not None else root
     out.mkdir(parents=True, exist_ok=True)
     markdown = out / "report.md"
@@ -435,3 +450,28 @@ def write_report(root: str | Path, out_dir: str | Path | None = None, metric: st
         "plot": plot(summary, out / "report.png"),
         "curves": plot_curves(root, out / "curves.png"),
     }
+
+
+def write_findings(multirun_root: str | Path, out_dir: str | Path | None = None, metric: str = DEFAULT_METRIC,
+                   include_capped: bool = False, docs_dir: str | Path | None = None,
+                   sweeps_dir: str | Path | None = None) -> dict:
+    """findings.md in `out_dir` (default: `multirun_root`): one table of the findings of every sweep
+    with a findings file in `sweeps_dir`/findings/ and runs in `multirun_root`/<sweep>/, and the
+    names of those without runs; with `docs_dir`, also docs_dir/findings.md with its command,
+    commit, date and machine."""
+    root = Path(multirun_root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"multirun dir {root} does not exist")
+    sweeps_dir = SWEEPS_DIR if sweeps_dir is None else Path(sweeps_dir)
+    judged, without_runs = all_findings(root, sweeps_dir, metric, include_capped)
+    text = all_findings_markdown(judged, without_runs, root, metric)
+    out = Path(out_dir) if out_dir is not None else root
+    out.mkdir(parents=True, exist_ok=True)
+    markdown = out / "findings.md"
+    markdown.write_text(text)
+    page = None
+    if docs_dir is not None:
+        command = f"python src/report.py --findings {root} --docs {docs_dir}"
+        page = write_page(Path(docs_dir) / "findings.md", "Findings: the paper's claims on our runs",
+                          [f"- Command: `{command}`"], text, "src/report.py --findings")
+    return {"findings": judged, "without_runs": without_runs, "markdown": markdown, "docs_page": page}

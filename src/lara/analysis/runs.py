@@ -22,6 +22,7 @@ from lara.training.record import RunRecord, is_result_neutral
 
 SEED_KEY = "seed"
 NOT_STARTED = "not started"  # a point of the sweep file's grid with no run dir at all
+DAMAGED = "damaged"  # a metrics.json that cannot be read as a record (cut short, edited by hand)
 
 
 @dataclass
@@ -32,6 +33,7 @@ class Run:
     status: str  # a RunRecord status, or missing (no metrics.json at all)
     overrides: dict[str, str]
     record: RunRecord | None = None
+    problem: str | None = None  # why a damaged record could not be read, naming its file
 
     @property
     def error(self) -> str | None:
@@ -67,16 +69,51 @@ def load_runs(root: str | Path) -> list[Run]:
         raise FileNotFoundError(f"multirun dir {root} does not exist")
     runs = []
     for metrics_path in sorted(root.rglob("metrics.json")):
-        record = RunRecord.read(metrics_path)
-        runs.append(Run(metrics_path.parent, record.status, parse_overrides(record.overrides), record))
+        try:
+            record = RunRecord.read(metrics_path)
+            runs.append(Run(metrics_path.parent, record.status, parse_overrides(record.overrides), record))
+        except (OSError, ValueError, TypeError) as err:
+            # One damaged file must not hide the rest of the sweep: it is listed, like a failed run.
+            problem = str(err) if str(err).startswith(str(metrics_path)) else f"{metrics_path}: {err}"
+            runs.append(Run(metrics_path.parent, DAMAGED, hydra_overrides(metrics_path.parent), problem=problem))
     # A job killed before writing anything (OOM, SLURM timeout) still left its .hydra dir.
     done = {r.path for r in runs}
     for overrides_path in sorted(root.rglob(".hydra/overrides.yaml")):
         job_dir = overrides_path.parent.parent
         if job_dir not in done:
-            overrides = yaml.safe_load(overrides_path.read_text()) or []
-            runs.append(Run(job_dir, "missing", parse_overrides(overrides)))
+            runs.append(Run(job_dir, "missing", hydra_overrides(job_dir)))
     return runs
+
+
+def hydra_overrides(job_dir: Path) -> dict[str, str]:
+    """The point of a Hydra job dir from its .hydra/overrides.yaml ({} when there is none)."""
+    path = job_dir / ".hydra" / "overrides.yaml"
+    return parse_overrides(yaml.safe_load(path.read_text()) or []) if path.is_file() else {}
+
+
+def placed(runs: list[Run]) -> list[Run]:
+    """The runs whose sweep point is known: all but damaged records with no .hydra dir beside them
+    (they are counted and listed, but an unknown point would read as a setting of its own)."""
+    return [r for r in runs if r.status != DAMAGED or r.overrides]
+
+
+def counted_statuses(include_capped: bool) -> tuple[str, ...]:
+    """The statuses whose metric enters a mean or a test: ok, and capped if asked (a run stopped by
+    max_minutes did not train its schedule)."""
+    return ("ok", "capped") if include_capped else ("ok",)
+
+
+def metric_percent(run: Run, metric: str) -> float:
+    """A counted run's metric in percent; ValueError naming its file when the record lacks it."""
+    value = run.record.metric(metric)
+    if value is None:
+        raise ValueError(f"{run.path / 'metrics.json'}: status {run.status} but no {metric!r}")
+    return 100.0 * value
+
+
+def seed_of(run: Run) -> str:
+    """The run's seed: its override, else the seed its record says it ran with."""
+    return str(run.overrides.get(SEED_KEY, run.record.seed if run.record else None))
 
 
 def sweep_grid(sweep: str, sweeps_dir: Path = SWEEPS_DIR) -> dict[str, list[str]]:
@@ -95,6 +132,7 @@ def not_started(runs: list[Run], grid: dict[str, list[str]], root: Path) -> list
     overrides every run shares (sweep=..., an override given to the whole launch), so it groups
     with its setting and adds no swept key. Runs that swept values of their own (`sweep=sensitivity_N_cpu
     latents.N=16,32`) did not run the file's grid: then nothing is listed."""
+    runs = placed(runs)
     if not runs:
         return []
     if any(r.overrides.get(k, v[0]) not in v for r in runs for k, v in grid.items()):
@@ -113,6 +151,7 @@ def not_started(runs: list[Run], grid: dict[str, list[str]], root: Path) -> list
 
 def swept_keys(runs: list[Run]) -> list[str]:
     """Override keys whose value differs between runs, seed and result-neutral keys excluded, in first-seen order."""
+    runs = placed(runs)
     keys: list[str] = []
     for run in runs:
         keys += [k for k in run.overrides if k not in keys]
