@@ -168,7 +168,8 @@ def flat_config(overrides) -> dict:
             flat[prefix] = value
 
     walk("", OmegaConf.to_container(cfg, resolve=True))
-    flat.pop("max_minutes")
+    for guard in ("max_minutes", "memory_limit_gib"):  # limits a run is checked against, not part of what it trains
+        flat.pop(guard)
     return flat
 
 
