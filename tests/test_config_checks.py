@@ -289,3 +289,14 @@ def test_the_write_check_leaves_nothing_behind(tmp_path):
     assert list(tmp_path.iterdir()) == []
     with pytest.raises(ConfigError, match=r"hydra.sweep.dir=/proc/lara/x: cannot write in /proc"):
         check_writable_dir("hydra.sweep.dir", "/proc/lara/x")
+
+
+def test_a_derived_model_key_is_refused_naming_the_key_to_set():
+    problems = config_problems(compose(["experiment=tiny", "model.num_latents=64", "model.decoder_heads=4"]))
+    assert problems == [
+        "model.num_latents=64: is derived from latents.N: set latents.N=64 instead (the run's name, tags and "
+        "metrics.json read that key)",
+        "model.decoder_heads=4: is derived from decoder.heads: set decoder.heads=4 instead (the run's name, tags and "
+        "metrics.json read that key)"]
+    assert config_problems(compose(["experiment=tiny", "latents.N=64"])) == []
+    assert config_problems(compose(["experiment=tiny", "model.num_latents=${latents.N}"])) == []  # still derived

@@ -14,12 +14,15 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 import tempfile
 from pathlib import Path
 
 from hydra.errors import CompactHydraException
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, ListConfig, OmegaConf
+
+from lara.paths import CONF_DIR
 
 # Lightning's seed_everything accepts numpy's uint32 seeds only.
 MAX_SEED = 2**32 - 1
@@ -138,6 +141,7 @@ def config_problems(cfg: DictConfig) -> list[str]:
     p.boolean("run_test")
     p.choice("matmul_precision", MATMUL_PRECISIONS)
     grid_shape = _check_grid(p)
+    _check_derived_keys(p)
     _check_model(p, grid_shape)
     _check_data(p)
     _check_optim(p)
@@ -267,6 +271,34 @@ def _check_grid(p: Problems) -> tuple[int, int] | None:
               f"must divide the grid's extents into whole cells (x: {extents['x']} m, y: {extents['y']} m)")
         return None
     return tuple(int(round(cells)) for cells in shape)
+
+
+def user_key(value) -> str | None:
+    """The key an interpolation `${latents.N}` (or `${oc.select:latents.init,normal}`) reads, else None."""
+    match = re.fullmatch(r"\$\{(?:oc\.select:)?([\w.]+)(?:,[^}]*)?\}", str(value))
+    return match.group(1) if match else None
+
+
+def shipped_model_args(target) -> dict[str, str]:
+    """For the model config file of `target` in conf/model/: argument -> the user-facing key it reads."""
+    for path in sorted((CONF_DIR / "model").glob("*.yaml")):
+        raw = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+        if raw.get("_target_") == target:
+            return {arg: key for arg, value in raw.items() if arg != "_target_" and (key := user_key(value))}
+    return {}
+
+
+def _check_derived_keys(p: Problems) -> None:
+    """model.<argument> of a shipped model config is derived from a user-facing key (latents.N ->
+    model.num_latents): set there, the model would be built with one value while the run's name, tags,
+    record and checks read the other, so it is refused, naming the key to set."""
+    model = p.get("model")
+    if not isinstance(model, DictConfig):
+        return
+    for arg, key in shipped_model_args(model.get("_target_")).items():
+        if arg in model and not model._get_node(arg)._is_interpolation():
+            p.add(f"model.{arg}", model[arg], f"is derived from {key}: set {key}={show(model[arg])} instead "
+                  "(the run's name, tags and metrics.json read that key)")
 
 
 def _check_model(p: Problems, grid_shape) -> None:

@@ -12,6 +12,7 @@ from hydra.utils import get_class, instantiate
 from lightning.pytorch.loggers import WandbLogger
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from lara.config_checks import user_key
 from lara.data.datamodule import BevDataModule
 from lara.geometry import BevGrid
 from lara.model.lara import LaRa
@@ -92,12 +93,8 @@ def with_config_keys(message: str, model_cfg: DictConfig) -> str:
     decoder.query_dim=64`: an argument set by an interpolation `${key}` is named by that key,
     any other by `model.<argument>`.
     """
-    keys = {}
-    for arg, value in OmegaConf.to_container(model_cfg, resolve=False).items():
-        if arg == "_target_":
-            continue
-        match = re.fullmatch(r"\$\{(?:oc\.select:)?([\w.]+)(?:,[^}]*)?\}", str(value))
-        keys[arg] = match.group(1) if match else f"model.{arg}"
+    keys = {arg: user_key(value) or f"model.{arg}"
+            for arg, value in OmegaConf.to_container(model_cfg, resolve=False).items() if arg != "_target_"}
     return re.sub(r"\b(\w+)=", lambda m: f"{keys.get(m.group(1), m.group(1))}=", message)
 
 
