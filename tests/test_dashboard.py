@@ -17,8 +17,7 @@ from lara.analysis.dashboard import (
     sweep_distance_bands,
     view_name,
 )
-from lara.training.callbacks import MASKS_KEY
-from lara.training.metrics import IMAGE_KEY, band_name
+from lara.records import IMAGE_KEY, MASKS_KEY, band_name
 
 SWEEPS = REPO / "sweeps"
 

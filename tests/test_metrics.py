@@ -4,7 +4,8 @@ import numpy as np
 import torch
 
 from lara.geometry import BevGrid
-from lara.training.metrics import BevIoU, band_name, count_iou
+from lara.records import band_name
+from lara.training.metrics import BevIoU, count_iou
 
 GRID = BevGrid(-4.0, 4.0, -4.0, 4.0, 1.0)  # 8 x 8
 

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from lara.atomic import read_json, write_json
-from lara.training.record import RESULT_NEUTRAL_KEYS, EvalRecord, RunRecord, config_changes, is_result_neutral
+from lara.records import RESULT_NEUTRAL_KEYS, EvalRecord, RunRecord, config_changes, is_result_neutral
 
 # The keys of metrics.json before the record had a dataclass: every one is still written.
 OLD_KEYS = ("status", "error", "overrides", "sweep_name", "choices", "hparams", "config", "best", "final", "test",

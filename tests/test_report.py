@@ -12,7 +12,7 @@ from helpers import REPO, run_cli, write_run
 from lara.analysis.paper import PAPER_IOU
 from lara.analysis.report import is_numeric, summarise, to_markdown, to_mermaid, write_report
 from lara.analysis.runs import load_runs, parse_overrides, swept_keys
-from lara.training.record import is_result_neutral
+from lara.records import is_result_neutral
 
 
 @pytest.fixture(autouse=True)

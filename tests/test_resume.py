@@ -19,7 +19,7 @@ from helpers import REPO, compose
 from lara.data.datamodule import BevDataModule, EpochShuffle
 from lara.training.checkpoints import CheckpointOnSigterm, ResumeState, checkpoint_callbacks
 from lara.training.module import BEST_MONITOR
-from lara.training.record import RunRecord
+from lara.records import RunRecord
 from lara.training.resume import LastCheckpoint, RunDirState, decide, earlier_wall_time_s
 
 RUN = Path("/runs/x")

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from lara.training.record import RunRecord
+from lara.records import RunRecord
 from lara.training.resume import Decision, RunDirState, decide, generation_name
 from helpers import run_cli
 

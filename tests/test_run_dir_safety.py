@@ -21,7 +21,7 @@ import torch
 
 from helpers import REPO
 from lara.run_lock import LOCK_NAME, RunDirBusy, acquire, hold_run_dir
-from lara.training.record import RunRecord
+from lara.records import RunRecord
 from lara.training.resume import LastCheckpoint, RunDirState, decide
 from lara.training.run import _exit_code
 

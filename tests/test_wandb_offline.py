@@ -14,8 +14,8 @@ import pytest
 import yaml
 
 from lara.analysis.dashboard import STEP_KEY, build_workspace, known_sweeps, panel_keys, sweep_distance_bands
-from lara.training.callbacks import MASKS_KEY, PNG_DIR
-from lara.training.metrics import IMAGE_KEY, band_name
+from lara.records import IMAGE_KEY, MASKS_KEY, band_name
+from lara.training.callbacks import PNG_DIR
 from lara.visualise import SEPARATOR, TITLE_HEIGHT, example_image, example_panels
 
 from helpers import REPO

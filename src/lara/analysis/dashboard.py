@@ -36,8 +36,7 @@ from wandb_workspaces import expr
 
 from lara.analysis.runs import SEED_KEY, sweep_grid
 from lara.paths import CONF_DIR, REPO, SWEEPS_DIR
-from lara.training.callbacks import BEST_PREFIX, MASKS_KEY
-from lara.training.metrics import IMAGE_KEY, band_name
+from lara.records import BEST_PREFIX, IMAGE_KEY, MASKS_KEY, band_name
 
 
 STEP_KEY = "trainer/global_step"  # Lightning's WandbLogger logs it with every row

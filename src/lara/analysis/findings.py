@@ -46,7 +46,7 @@ from lara.analysis.runs import (
     sweep_grid,
 )
 from lara.analysis.stats import PairedTest, paired_t, tost_p
-from lara.training.record import is_result_neutral
+from lara.records import is_result_neutral
 
 ALPHA = 0.05
 KINDS = ("above", "rising", "equivalent")

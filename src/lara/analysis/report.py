@@ -1,6 +1,6 @@
 """Sweep -> table and plot: read every run's `metrics.json` under a multirun dir, average over seeds.
 
-Runs are read as records (lara.analysis.runs, lara.training.record): the keys that vary between
+Runs are read as records (lara.analysis.runs, lara.records): the keys that vary between
 runs, other than the seed, are the swept keys; the runs sharing their values form one row
 (mean ± sample std over seeds). Only `status == "ok"` runs enter the mean (and, if asked, runs
 stopped by max_minutes, status capped, which are otherwise counted and listed); failed runs,

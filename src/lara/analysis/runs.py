@@ -18,7 +18,7 @@ from omegaconf import OmegaConf
 
 from lara.analysis.paper import PAPER_IOU
 from lara.paths import SWEEPS_DIR
-from lara.training.record import RunRecord, is_result_neutral
+from lara.records import RunRecord, is_result_neutral
 
 SEED_KEY = "seed"
 NOT_STARTED = "not started"  # a point of the sweep file's grid with no run dir at all

@@ -14,7 +14,7 @@ from lara.training.build import build_datamodule, build_module, trainer_kwargs
 from lara.training.callbacks import BevExampleImages
 from lara.training.checkpoints import load_checkpoint
 from lara.training.context import hydra_context
-from lara.training.record import EvalRecord
+from lara.records import EvalRecord
 from lara.training.summary import print_summary
 
 

@@ -25,11 +25,10 @@ from lightning.pytorch.callbacks import LearningRateMonitor
 from lightning.pytorch.loggers import WandbLogger
 
 from lara.data.batch import denormalise_image
-from lara.training.metrics import IMAGE_KEY, count_iou
+from lara.records import BEST_PREFIX, IMAGE_KEY, MASKS_KEY
+from lara.training.metrics import count_iou
 from lara.visualise import bev_for_display, example_image, fit_height, with_ego_marker
 
-MASKS_KEY = "val/bev_masks"
-BEST_PREFIX = "best/"
 PNG_DIR = "bev_examples"
 
 
@@ -214,5 +213,5 @@ class BevExampleImages(L.Callback):
             logger.log_metrics(images, step=step)
 
 
-__all__ = ["AzimuthPriorFade", "BevExampleImages", "BestValSummary", "MASKS_KEY", "best_summary", "logging_callbacks",
+__all__ = ["AzimuthPriorFade", "BevExampleImages", "BestValSummary", "best_summary", "logging_callbacks",
            "write_prediction_pngs"]

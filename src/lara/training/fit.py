@@ -18,7 +18,7 @@ from lara.training.callbacks import logging_callbacks
 from lara.training.checkpoints import (SIGTERM_EXIT, CheckpointOnSigterm, KeepCsvRows, OnWrite, ResumeState,
                                        checkpoint_callbacks, csv_rows)
 from lara.training.module import BevSegmentationModule
-from lara.training.record import RunRecord, clean_metrics
+from lara.records import RunRecord, clean_metrics
 from lara.training.total_batch import log_total_batch
 
 log = logging.getLogger(__name__)

@@ -12,6 +12,7 @@ from torch import nn
 from torchmetrics.classification import BinaryJaccardIndex
 
 from lara.data.bev import NO_VEHICLE
+from lara.records import band_name
 
 IGNORE = -1
 # Base names the training logs (the dashboard checks its panels against these).
@@ -23,11 +24,6 @@ LOGGED_METRICS = (
     "test/iou",
     "test/iou_vis40",
 )
-IMAGE_KEY = "val/bev_examples"
-
-
-def band_name(lo: float, hi: float) -> str:
-    return f"iou_{lo:g}_{hi:g}m"
 
 
 class BevIoU(nn.Module):
@@ -89,4 +85,4 @@ def count_iou(pred: "np.ndarray", target: "np.ndarray", ignore: "np.ndarray | No
     return float(tp / denom) if denom else 0.0
 
 
-__all__ = ["BevIoU", "LOGGED_METRICS", "IMAGE_KEY", "IGNORE", "NO_VEHICLE", "band_name", "count_iou"]
+__all__ = ["BevIoU", "LOGGED_METRICS", "IGNORE", "NO_VEHICLE", "count_iou"]

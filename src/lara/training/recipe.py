@@ -11,7 +11,7 @@ import logging
 from omegaconf import OmegaConf
 
 from lara.paths import CONF_DIR
-from lara.training.record import flat_config
+from lara.records import flat_config
 
 log = logging.getLogger(__name__)
 

@@ -32,7 +32,7 @@ from hydra.errors import CompactHydraException
 from lightning.pytorch.utilities import rank_zero_only
 
 from lara.training.checkpoints import load_checkpoint
-from lara.training.record import RunRecord, config_changes, flat_config
+from lara.records import RunRecord, config_changes, flat_config
 
 log = logging.getLogger(__name__)
 

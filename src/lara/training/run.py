@@ -26,7 +26,7 @@ from lara.training.checkpoints import SIGTERM_EXIT, check_checkpoint, sigterm_en
 from lara.training.context import hydra_context
 from lara.training.fit import build, finish_wandb, fit
 from lara.training.recipe import recipe_differences
-from lara.training.record import CHOICE_GROUPS, HPARAM_KEYS, RunRecord, result_config
+from lara.records import CHOICE_GROUPS, HPARAM_KEYS, RunRecord, result_config
 from lara.training.summary import print_summary
 
 log = logging.getLogger(__name__)

@@ -8,6 +8,9 @@ by a newer version survives a read-and-write by this one.
 Status of a run: running (started, or killed before it ended), ok (trained its full schedule),
 capped (stopped early by `max_minutes`), interrupted (stopped by SIGTERM, Ctrl-C or the cluster,
 with a checkpoint to continue from), failed (with the error).
+
+It imports neither torch nor Lightning (tests/test_layers.py), so the readers of records (reports,
+dashboards) start in the time Python takes, not torch's.
 """
 
 from __future__ import annotations
@@ -18,7 +21,9 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from lightning.pytorch.utilities import rank_zero_only
+# The object Lightning sets the process's global rank on (lightning_utilities, a dependency of
+# Lightning, imports no torch); it has no rank until Lightning is imported: a reader, one process.
+from lightning_utilities.core.rank_zero import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
 from lara.atomic import write_json
@@ -42,6 +47,17 @@ HPARAM_KEYS = (
     "latents.N", "latents.M", "latents.L", "seed", "azimuth_bias.kappa", "latents.init_std",
     "decoder.residual", "data.min_visibility",
 )
+# Names training logs under and readers (dashboards, reports) look for.
+BEST_PREFIX = "best/"  # the W&B summary of the best validation: best/val/iou, ...
+IMAGE_KEY = "val/bev_examples"  # a cameras + GT + prediction picture
+MASKS_KEY = "val/bev_masks"  # the same prediction as W&B masks
+
+
+def band_name(lo: float, hi: float) -> str:
+    """The IoU of a distance band [lo, hi) metres: iou_0_10m."""
+    return f"iou_{lo:g}_{hi:g}m"
+
+
 CHOICE_GROUPS = ("data", "grid", "encoder", "input_emb", "query", "experiment", "trainer")
 
 
@@ -106,7 +122,7 @@ def clean_metrics(d: dict | None) -> dict | None:
 
 
 def _write(path: Path, data: dict) -> None:
-    if rank_zero_only.rank == 0:  # DDP: only global rank 0 touches the run dir
+    if getattr(rank_zero_only, "rank", 0) == 0:  # DDP: only global rank 0 touches the run dir
         write_json(path, data)
 
 
