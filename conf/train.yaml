@@ -52,6 +52,7 @@ decoder:
   query_dim: 64            # MLP_bev width = BEV feature channels (official code: 256; paper: 128)
   query_downsample: 2      # queries on a grid q times coarser, upsampled before the BEV CNN (paper: 1)
   bev_cnn_width: 16        # BEV CNN stem width (paper/LSS: 64)
+  output_prior: null       # start the output bias at logit(p), p the positive cells' share (null: torch's default init)
   logit_scale: null        # a learned scale of every decoder cross-attention logit, started here (null: off)
 azimuth_bias:
   # kappa: strength of the azimuth attention bias, set by trainability (0 = off, as the paper)
@@ -63,9 +64,12 @@ optim:
   lr: 2.0e-3
   weight_decay: 1.0e-5
   pos_weight: 2.13         # BCE positive weight (from Lift-Splat)
+  encoder_lr_scale: null   # the image encoder's learning rate = lr x this (a pretrained encoder: < 1); null: lr
 scheduler:
   name: cosine             # constant (paper) | step (official code: StepLR 20 epochs, 0.1) | cosine (to 0 at the last step)
+                           # | hold_cosine (constant for hold_fraction of the steps, then cosine to 0)
   warmup_steps: 100
+  hold_fraction: null      # hold_cosine: the share of the steps at the full learning rate (required there)
   step_size_epochs: 20
   gamma: 0.1
 

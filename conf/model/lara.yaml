@@ -16,6 +16,7 @@ residual_decoder: ${decoder.residual}
 query_dim: ${decoder.query_dim}
 query_downsample: ${decoder.query_downsample}
 bev_cnn_width: ${decoder.bev_cnn_width}
+output_prior: ${oc.select:decoder.output_prior,null}
 azimuth_bias_kappa: ${azimuth_bias.kappa}
 azimuth_bias_learned: ${azimuth_bias.learned}
 # Geometry-free symmetry breaking (docs/trainability.md); configs saved before these keys existed

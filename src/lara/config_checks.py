@@ -31,7 +31,7 @@ ENCODER_STRIDE = 8
 # SimScenes images are a nuScenes 900 x 1600 frame resized to width W, top rows cropped.
 NUSCENES_IMAGE_HW = (900, 1600)
 TASKS = ("vehicle", "drivable")
-SCHEDULERS = ("constant", "step", "cosine")
+SCHEDULERS = ("constant", "step", "cosine", "hold_cosine")
 MATMUL_PRECISIONS = ("highest", "high", "medium")
 # Config groups that make the model: build.build_model reads these (and the grid).
 MODEL_KEYS = ("encoder", "input_emb", "query", "embed_dim", "latents", "decoder", "azimuth_bias")
@@ -321,6 +321,9 @@ def _check_model(p: Problems, grid_shape) -> None:
     if q is not None and grid_shape is not None and (grid_shape[0] % q or grid_shape[1] % q):
         p.add("decoder.query_downsample", q, f"must divide the grid's {grid_shape[0]} x {grid_shape[1]} cells")
     p.integer("decoder.bev_cnn_width", 1)
+    prior = p.number("decoder.output_prior", 0, above=True, optional=True, why=" (a probability; null: bias 0)")
+    if prior is not None and prior >= 1:
+        p.add("decoder.output_prior", prior, "must be a probability in (0, 1), or null")
     p.boolean("decoder.residual")
     for key in ("latents.logit_scale", "decoder.logit_scale"):
         p.number(key, 0, above=True, optional=True, why=" (null: off)")
@@ -381,6 +384,11 @@ def _check_optim(p: Problems) -> None:
     p.number("optim.lr", 0, above=True)
     p.number("optim.weight_decay", 0)
     p.number("optim.pos_weight", 0, above=True, why=" (BCE weight of the positive cells)")
+    p.number("optim.encoder_lr_scale", 0, optional=True, why=" (the encoder's learning rate = optim.lr x this)")
+    hold = p.number("scheduler.hold_fraction", 0, high=1.0, optional=True,
+                    why=" (hold_cosine: the share of steps at the full rate)")
+    if hold is None and p.get("scheduler.name") == "hold_cosine" and p.get("scheduler.hold_fraction") is None:
+        p.add("scheduler.hold_fraction", None, "must be set with scheduler.name=hold_cosine (a share in [0, 1])")
     p.choice("scheduler.name", SCHEDULERS)
     p.integer("scheduler.step_size_epochs", 1)
     p.number("scheduler.gamma", 0, above=True, high=1.0, why=" (the step scheduler's decay factor)")

@@ -9,6 +9,8 @@ X x Y (odd, not divisible by 8) comes back unchanged. `width` scales every stage
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from timm.models.resnet import BasicBlock, make_blocks
@@ -22,7 +24,7 @@ def _upsample(x: torch.Tensor, size) -> torch.Tensor:
 class BevDecoderCNN(nn.Module):
     """[B, in_channels, X, Y] -> [B, num_outputs, X, Y] logits."""
 
-    def __init__(self, in_channels: int = 256, num_outputs: int = 1, width: int = 64):
+    def __init__(self, in_channels: int = 256, num_outputs: int = 1, width: int = 64, output_prior: float | None = None):
         super().__init__()
         w = width
         self.stem = nn.Sequential(
@@ -47,6 +49,15 @@ class BevDecoderCNN(nn.Module):
             nn.Conv2d(2 * w, num_outputs, 1),
         )
         self._init_weights()
+        if output_prior is not None:
+            # RetinaNet's prior init (Lin et al. 2017): the last conv's weights N(0, 0.01) and its bias
+            # at the logit of the positive class's share, so every cell starts near that probability:
+            # the first steps need not learn that most cells are empty. (He init of a 1 x 1 conv with
+            # one output spreads the start logits by several units, whatever the bias.)
+            if not 0.0 < output_prior < 1.0:
+                raise ValueError(f"output_prior must be a probability in (0, 1), got {output_prior}")
+            nn.init.normal_(self.head[-1].weight, std=0.01)
+            nn.init.constant_(self.head[-1].bias, math.log(output_prior / (1.0 - output_prior)))
 
     def _init_weights(self) -> None:
         # As timm / torchvision ResNets: He init, and the last BN of each residual block at zero

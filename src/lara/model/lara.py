@@ -79,6 +79,7 @@ class LaRa(nn.Module):
         query_dim: int = 256,
         query_downsample: int = 1,
         bev_cnn_width: int = 64,
+        output_prior: float | None = None,
         azimuth_bias_kappa: float = 0.0,
         azimuth_bias_learned: bool = False,
         latent_init: str = "normal",
@@ -138,7 +139,8 @@ class LaRa(nn.Module):
             residual=residual_decoder,
             logit_scale=decoder_logit_scale,
         )
-        self.bev_cnn = BevDecoderCNN(in_channels=query_dim, num_outputs=num_outputs, width=bev_cnn_width)
+        self.bev_cnn = BevDecoderCNN(in_channels=query_dim, num_outputs=num_outputs, width=bev_cnn_width,
+                                     output_prior=output_prior)
 
         self.azimuth_prior = None
         if azimuth_bias_learned or azimuth_bias_kappa != 0.0:

@@ -113,6 +113,8 @@ def build_module(cfg: DictConfig, dm: BevDataModule) -> BevSegmentationModule:
         warmup_steps=cfg.scheduler.warmup_steps,
         step_size_epochs=cfg.scheduler.step_size_epochs,
         gamma=cfg.scheduler.gamma,
+        hold_fraction=cfg.scheduler.get("hold_fraction") or 0.0,
+        encoder_lr_scale=cfg.optim.get("encoder_lr_scale") or 1.0,  # null (configs saved before it): one rate
         distance_bands=[tuple(b) for b in cfg.metrics.distance_bands],
         best_without_prior=int(cfg.azimuth_bias.get("fade_steps") or 0) > 0,
     )

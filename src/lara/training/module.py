@@ -8,6 +8,7 @@ import lightning as L
 import torch
 from torch import nn
 
+from lara.config_checks import SCHEDULERS
 from lara.geometry import BevGrid
 from lara.training.metrics import BevIoU
 
@@ -16,16 +17,17 @@ class NonFiniteLossError(FloatingPointError):
     pass
 
 
-def make_adamw(parameters, lr: float, weight_decay: float, fused: bool | None = None) -> torch.optim.AdamW:
+def make_adamw(parameters, lr: float, weight_decay: float, fused: bool | None = None,
+               groups: list[dict] | None = None) -> torch.optim.AdamW:
     """AdamW, fused when every parameter is a CPU or CUDA float tensor (fused=None: decide).
 
     The fused update is one kernel over all parameters instead of a loop of small ops, the same
     maths; measured with benchmarks/bench_model.py (--optimiser) on the 2-core CPU, see docs/performance.md.
     """
-    params = list(parameters)
+    params = list(parameters) if groups is None else [p for g in groups for p in g["params"]]
     if fused is None:
         fused = all(p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in params)
-    return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, fused=bool(fused))
+    return torch.optim.AdamW(params if groups is None else groups, lr=lr, weight_decay=weight_decay, fused=bool(fused))
 
 
 BEST_MONITOR = "val/iou_for_best"  # val/iou, or -1 where the validation may not be the best one
@@ -50,6 +52,8 @@ class BevSegmentationModule(L.LightningModule):
         warmup_steps: int = 0,
         step_size_epochs: int = 20,
         gamma: float = 0.1,
+        hold_fraction: float = 0.0,
+        encoder_lr_scale: float = 1.0,
         distance_bands=(),
         best_without_prior: bool = False,
     ):
@@ -58,13 +62,14 @@ class BevSegmentationModule(L.LightningModule):
         # be the best one (checkpoint, metrics.json `best`, W&B best/...), so the model that is
         # tested and reported takes no geometry from the prior.
         self.best_without_prior = bool(best_without_prior)
-        if scheduler not in ("constant", "step", "cosine"):
-            raise ValueError(f"scheduler.name must be 'constant', 'step' or 'cosine', got {scheduler!r}")
+        if scheduler not in SCHEDULERS:
+            raise ValueError(f"scheduler.name must be one of {', '.join(SCHEDULERS)}, got {scheduler!r}")
         self.model = model
         self.tasks = tuple(tasks)
         self.lr, self.weight_decay = float(lr), float(weight_decay)
         self.scheduler_name, self.warmup_steps = scheduler, int(warmup_steps)
         self.step_size_epochs, self.gamma = int(step_size_epochs), float(gamma)
+        self.hold_fraction, self.encoder_lr_scale = float(hold_fraction), float(encoder_lr_scale)
         self.register_buffer("pos_weight", torch.tensor([float(pos_weight)]), persistent=False)
         distances = torch.from_numpy(grid.distances())
         self.metrics = nn.ModuleDict(
@@ -145,18 +150,29 @@ class BevSegmentationModule(L.LightningModule):
     def configure_optimizers(self):
         # Lightning calls this after moving the module to its device, so `fused` sees the real one.
         opt = make_adamw(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
+        encoder = getattr(self.model, "encoder", None)
+        if self.encoder_lr_scale != 1.0 and encoder is not None:
+            # Two groups: the encoder (a pretrained one kept close to its start) and the rest. The
+            # fused AdamW takes groups as they are; LambdaLR scales each group's own learning rate.
+            own = {id(p) for p in encoder.parameters()}
+            groups = [{"params": [p for p in self.parameters() if id(p) in own], "lr": self.lr * self.encoder_lr_scale},
+                      {"params": [p for p in self.parameters() if id(p) not in own]}]
+            opt = make_adamw([], lr=self.lr, weight_decay=self.weight_decay, groups=groups)
 
-        total = max(1, int(self.trainer.estimated_stepping_batches)) if self.scheduler_name == "cosine" else 1
+        cosine = self.scheduler_name in ("cosine", "hold_cosine")
+        total = max(1, int(self.trainer.estimated_stepping_batches)) if cosine else 1
+        hold = int(self.hold_fraction * total) if self.scheduler_name == "hold_cosine" else 0
 
         def factor(step: int) -> float:
             # One LambdaLR, stepped per batch: linear warm-up, then constant, the official
-            # StepLR (x gamma every step_size_epochs epochs) or a cosine decay to zero at the
-            # last step. Two chained schedulers would overwrite each other's learning rate.
+            # StepLR (x gamma every step_size_epochs epochs), a cosine decay to zero at the
+            # last step, or constant until `hold` and the cosine from there. Two chained
+            # schedulers would overwrite each other's learning rate.
             f = min(1.0, (step + 1) / self.warmup_steps) if self.warmup_steps > 0 else 1.0
             if self.scheduler_name == "step":
                 f *= self.gamma ** (self.current_epoch // self.step_size_epochs)
-            elif self.scheduler_name == "cosine":
-                f *= 0.5 * (1.0 + math.cos(math.pi * min(1.0, step / total)))
+            elif cosine:
+                f *= 0.5 * (1.0 + math.cos(math.pi * min(1.0, max(0, step - hold) / max(1, total - hold))))
             return f
 
         sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)

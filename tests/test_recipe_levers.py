@@ -1,0 +1,72 @@
+"""The levers of the CPU recipe (issue 25): the output bias at the class prior, a schedule that holds
+its learning rate before it decays, a lower learning rate for a pretrained encoder."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from torch import nn
+
+from lara.geometry import BevGrid
+from lara.model.bev_cnn import BevDecoderCNN
+from lara.training.module import BevSegmentationModule
+
+GRID = BevGrid(-10.0, 10.0, -10.0, 10.0, 1.0)
+
+
+def test_the_output_prior_makes_an_untrained_decoder_predict_the_class_share_everywhere():
+    torch.manual_seed(0)
+    cnn = BevDecoderCNN(in_channels=8, num_outputs=1, width=8, output_prior=0.03).eval()
+    probs = torch.sigmoid(cnn(torch.randn(2, 8, 20, 20)))
+    assert cnn.head[-1].bias.item() == pytest.approx(math.log(0.03 / 0.97))
+    assert probs.min().item() > 0.025 and probs.max().item() < 0.035  # every cell, whatever its input
+    default = torch.sigmoid(BevDecoderCNN(in_channels=8, width=8).eval()(torch.randn(2, 8, 20, 20)))
+    assert default.max() - default.min() > 0.3  # He init: the start map is far from flat
+    with pytest.raises(ValueError, match="output_prior must be a probability"):
+        BevDecoderCNN(in_channels=8, width=8, output_prior=1.0)
+
+
+class WithEncoder(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.encoder, self.head = nn.Linear(2, 2), nn.Linear(2, 1)
+
+
+def module(**kwargs) -> BevSegmentationModule:
+    m = BevSegmentationModule(model=WithEncoder(), tasks=("vehicle",), grid=GRID, lr=1e-3, weight_decay=0.0, **kwargs)
+    m.trainer = type("FakeTrainer", (), {"estimated_stepping_batches": 1000, "current_epoch": 0})()
+    return m
+
+
+def test_hold_cosine_holds_the_rate_for_its_share_of_the_steps_then_decays_to_zero():
+    [opt], [sched] = module(scheduler="hold_cosine", warmup_steps=10, hold_fraction=0.6).configure_optimizers()
+    f = sched["scheduler"].lr_lambdas[0]
+    assert f(0) == pytest.approx(0.1) and f(9) == pytest.approx(1.0)  # warm-up
+    assert f(300) == f(600) == 1.0  # held to 60 % of 1,000 steps
+    assert f(800) == pytest.approx(0.5) and f(1000) == pytest.approx(0.0)  # half-way down the cosine, then 0
+    [opt], [sched] = module(scheduler="cosine", warmup_steps=0).configure_optimizers()
+    assert sched["scheduler"].lr_lambdas[0](500) == pytest.approx(0.5)  # cosine: from step 0
+
+
+def test_a_pretrained_encoder_gets_its_share_of_the_learning_rate():
+    m = module(scheduler="constant", encoder_lr_scale=0.1)
+    [opt], _ = m.configure_optimizers()
+    lrs = {id(p): g["lr"] for g in opt.param_groups for p in g["params"]}
+    assert all(lrs[id(p)] == pytest.approx(1e-4) for p in m.model.encoder.parameters())
+    assert all(lrs[id(p)] == 1e-3 for p in m.model.head.parameters())
+    assert sum(len(g["params"]) for g in opt.param_groups) == len(list(m.parameters()))
+    [opt], _ = module(scheduler="constant").configure_optimizers()
+    assert len(opt.param_groups) == 1
+
+
+def test_hold_cosine_needs_its_share_and_the_levers_are_off_by_default():
+    from helpers import compose
+    from lara.config_checks import config_problems
+
+    assert config_problems(compose(["scheduler.name=hold_cosine"])) == [
+        "scheduler.hold_fraction=null: must be set with scheduler.name=hold_cosine (a share in [0, 1])"]
+    assert config_problems(compose(["scheduler.name=hold_cosine", "scheduler.hold_fraction=0.6"])) == []
+    cfg = compose([])
+    assert (cfg.decoder.output_prior, cfg.optim.encoder_lr_scale, cfg.scheduler.hold_fraction) == (None, None, None)
