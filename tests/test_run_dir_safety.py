@@ -278,3 +278,18 @@ def test_each_user_error_is_one_line_without_a_traceback(tmp_path):
         code, out, err = finish(start(args, tmp_path, script))
         assert code == 1 and message in err, (script, args, err[-3000:])
         assert "Traceback" not in err and "Traceback" not in out, (script, args, err[-3000:])
+
+
+def test_a_checkpoint_that_changed_between_the_decision_and_the_load_is_refused():
+    from types import SimpleNamespace
+
+    from lara.config_checks import ConfigError
+    from lara.training.checkpoints import ResumeState
+
+    loop = SimpleNamespace(restarted_on_epoch_end=False)
+    trainer = SimpleNamespace(fit_loop=loop, ckpt_path=str(LAST), global_step=40, current_epoch=3)
+    with pytest.raises(ConfigError, match=f"{LAST} changed after this run chose to continue from it: it held step 30, "
+                                          "it now holds step 40"):
+        ResumeState(expected_step=30).on_train_start(trainer, None)
+    ResumeState(expected_step=40).on_train_start(trainer, None)  # the file it decided on
+    ResumeState().on_train_start(trainer, None)  # a user's own ckpt_path: nothing to compare

@@ -180,7 +180,7 @@ def decide(state: RunDirState, current_config: dict, *, multirun: bool, resume_f
 
 def _damaged_record(state: RunDirState, current_config: dict, *, multirun: bool, existing_run: str) -> Decision:
     """metrics.json cannot be read: what the dir held is unknown, so the user says what to do with it."""
-    damaged = f"its record cannot be read ({state.record_error})"
+    damaged = f"the run dir's metrics.json cannot be read ({state.record_error})"
     if multirun:
         return Decision("refuse", f"{damaged}. Repair or move that file, or re-run the sweep with "
                                   "resume_finished=false (the point starts again, its files kept as generation N).")
