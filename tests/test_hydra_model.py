@@ -30,7 +30,7 @@ DISTINCT = ["experiment=tiny", "embed_dim=24", "latents.N=12", "latents.M=40", "
 
 def old_lara_arguments(cfg) -> dict:
     """The LaRa arguments the builder took from the config by hand before conf/model/lara.yaml
-    (with the geometry-free latent options added since)."""
+    (with the geometry-free latent options and the output prior added since)."""
     lat, dec, az = cfg.latents, cfg.decoder, cfg.azimuth_bias
     return dict(
         embed_dim=int(cfg.embed_dim), num_latents=int(lat.N), latent_dim=int(lat.M), num_layers=int(lat.L),
@@ -39,7 +39,7 @@ def old_lara_arguments(cfg) -> dict:
         query_dim=int(dec.query_dim), query_downsample=int(dec.query_downsample),
         bev_cnn_width=int(dec.bev_cnn_width), azimuth_bias_kappa=float(az.kappa), azimuth_bias_learned=bool(az.learned),
         latent_init=str(lat.init), latent_competition=bool(lat.compete), latent_temperature=bool(lat.temperature),
-        input_logit_scale=lat.logit_scale, decoder_logit_scale=dec.logit_scale,
+        input_logit_scale=lat.logit_scale, decoder_logit_scale=dec.logit_scale, output_prior=dec.output_prior,
     )
 
 
