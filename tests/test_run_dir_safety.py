@@ -14,6 +14,7 @@ import socket
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -41,18 +42,25 @@ def test_a_second_holder_is_refused_naming_the_dir_pid_and_host_and_the_lock_is_
     os.close(acquire(tmp_path))  # released at the end of the block
 
 
-def test_a_killed_holder_leaves_no_stale_lock(tmp_path):
+@contextmanager
+def held_by_another_process(run_dir: Path):
+    """A process that holds the run dir's lock while the block runs, then is killed (SIGKILL); yields its pid."""
     holder = subprocess.Popen([sys.executable, "-c", (
         "import sys, time; from lara.run_lock import acquire; acquire(sys.argv[1]); print('held', flush=True); "
-        "time.sleep(600)"), str(tmp_path)], env={**os.environ, "PYTHONPATH": str(REPO / "src")},
+        "time.sleep(600)"), str(run_dir)], env={**os.environ, "PYTHONPATH": str(REPO / "src")},
         stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "held"
-        with pytest.raises(RunDirBusy, match=f"pid {holder.pid} on "):
-            acquire(tmp_path)
+        yield holder.pid
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
+
+
+def test_a_killed_holder_leaves_no_stale_lock(tmp_path):
+    with held_by_another_process(tmp_path) as pid:
+        with pytest.raises(RunDirBusy, match=f"pid {pid} on "):
+            acquire(tmp_path)
     os.close(acquire(tmp_path))  # the kernel dropped the dead holder's lock
 
 
@@ -136,22 +144,14 @@ def test_a_second_process_into_a_held_dir_is_refused_at_once_and_touches_nothing
     code, out, err = finish(start([*TINY, f"hydra.run.dir={run}"], tmp_path))
     assert code == 0, err[-3000:]
     before = files_of(run)
-    holder = subprocess.Popen([sys.executable, "-c", (
-        "import sys, time; from lara.run_lock import acquire; acquire(sys.argv[1]); print('held', flush=True); "
-        "time.sleep(600)"), str(run)], env={**os.environ, "PYTHONPATH": str(REPO / "src")},
-        stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with held_by_another_process(run) as pid:
         t0 = time.time()
         for extra in ([], ["existing_run=rerun"], ["existing_run=overwrite"]):  # whatever existing_run says
             code, out, err = finish(start([*TINY, f"hydra.run.dir={run}", *extra], tmp_path))
-            assert code == 1 and f"is in use by another run (pid {holder.pid} on {socket.gethostname()}" in err, err
+            assert code == 1 and f"is in use by another run (pid {pid} on {socket.gethostname()}" in err, err
             assert "Traceback" not in err
         print(f"three refusals in {time.time() - t0:.1f} s")
         assert files_of(run) == before
-    finally:
-        holder.send_signal(signal.SIGKILL)
-        holder.wait()
 
 
 @pytest.mark.slow  # two CLI runs at once
