@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import re
 import tempfile
 from pathlib import Path
@@ -186,8 +187,8 @@ def _check_cache_dir(p: Problems) -> None:
     if path is _ABSENT or path is None:
         return
     path = Path(str(path)).expanduser().absolute()
-    ancestor = next((a for a in (path, *path.parents) if a.exists()), None)
-    if ancestor is not None and not ancestor.is_dir():
+    ancestor = nearest_existing(path)
+    if not ancestor.is_dir():
         p.add("data.cache_dir", str(path), f"must be a folder, and {ancestor} is a file")
 
 
@@ -198,8 +199,6 @@ GIB = 1024**3
 
 def machine_memory_gib() -> float:
     """This machine's physical memory."""
-    import os
-
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / GIB
 
 
@@ -447,6 +446,11 @@ def _check_distance_bands(p: Problems) -> None:
 # ----------------------------------------------------------------------------- output dir
 
 
+def nearest_existing(path: Path) -> Path:
+    """The path itself, or its nearest ancestor that exists (a folder to create a path in, or a file in the way)."""
+    return next(a for a in (path, *path.parents) if a.exists())
+
+
 def check_writable_dir(key: str, path) -> None:
     """Raise ConfigError naming `key` and `path` unless the folder can be created and written.
 
@@ -454,9 +458,7 @@ def check_writable_dir(key: str, path) -> None:
     alone do not tell (root passes them; /proc or a read-only mount refuse root too).
     """
     path = Path(str(path)).expanduser().absolute()
-    ancestor = path
-    while not ancestor.exists():
-        ancestor = ancestor.parent
+    ancestor = nearest_existing(path)
     if not ancestor.is_dir():
         raise ConfigError(f"{key}={path}: cannot create it, {ancestor} is a file")
     try:
