@@ -12,8 +12,8 @@ defaults:
   - launcher: basic
   - _self_
   - conventions: current   # current | v1 (the conventions the CPU tables in docs/results/ were measured with)
-  - trainability: azimuth_std  # sets latents.init_std, decoder.residual, azimuth_bias.kappa: paper | init_std | residual
-                               # | azimuth | azimuth_std | all | the geometry-free candidates (docs/trainability.md)
+  - trainability: azimuth_std  # what makes the model trainable, as changes to the paper's values above: paper | init_std
+                               # | residual | azimuth | azimuth_std | all | the geometry-free candidates (docs/trainability.md)
   - experiment: null
   - sweep: null
   - debug: null            # fast_dev_run | overfit | limit | profiler (conf/debug/)
@@ -31,8 +31,6 @@ matmul_precision: high     # torch.set_float32_matmul_precision (TF32 on Ampere+
 memory_limit_gib: auto     # refuse sizes whose attention scores for one step (estimated) exceed this many GiB:
                            # auto = this machine's memory (on a GPU, set the GPU's), null = no check
 
-learned_embedding_init_std: 1.0  # N(0, std) start of the learned camera-index embedding and BEV query
-                                 # (official code: torch.randn, std 1)
 embed_dim: 128             # MLP_ray width (paper: 128)
 latents:
   N: 128                   # number of latents (paper: 256)
@@ -40,7 +38,7 @@ latents:
   L: 2                     # self-attention layers (official code: 4)
   cross_heads: 4           # input cross-attention heads (paper: 32)
   self_heads: 4            # self-attention heads (official code: 16)
-  # init_std: latent init N(0, std) clamped to [-2, 2], set by trainability (official code: 0.02)
+  init_std: 0.02           # latent init N(0, std) clamped to [-2, 2] (official code: 0.02); trainability may change it
   init: normal             # normal | orthogonal (orthogonal rows with the RMS of init_std); docs/trainability.md
   compete: false           # latents compete for the tokens in the input cross-attention (slot attention)
   temperature: false       # a learned temperature per latent in the input cross-attention
@@ -48,14 +46,14 @@ latents:
   mlp_ratio: 1.0           # MLP hidden width / d_model (official code: 1)
 decoder:
   heads: 4                 # decoder cross-attention heads (official code: 16)
-  # residual: residual decoder cross-attention, set by trainability (paper: false)
+  residual: false          # residual decoder cross-attention (paper: false); trainability may change it
   query_dim: 64            # MLP_bev width = BEV feature channels (official code: 256; paper: 128)
   query_downsample: 2      # queries on a grid q times coarser, upsampled before the BEV CNN (paper: 1)
   bev_cnn_width: 16        # BEV CNN stem width (paper/LSS: 64)
   output_prior: null       # start the output bias at logit(p), p the positive cells' share (null: torch's default init)
   logit_scale: null        # a learned scale of every decoder cross-attention logit, started here (null: off)
 azimuth_bias:
-  # kappa: strength of the azimuth attention bias, set by trainability (0 = off, as the paper)
+  kappa: 0.0               # strength of the azimuth attention bias (0 = off, as the paper); trainability may change it
   learned: false           # learn kappa
   fade_steps: 0            # >0: scale the bias from 1 to 0 over this many steps
 encoder_pretraining: null  # trainability=pretrained_encoder: load the encoder src/pretrain_encoder.py cached for these settings

@@ -4,11 +4,14 @@ import hydra
 from omegaconf import DictConfig
 
 from lara.config_checks import validate_config
+from lara.group_choices import check_choices_kept
 
 
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig):
-    validate_config(cfg)  # before the torch imports: a bad size fails in seconds, naming its key
+    # Before the torch imports: a bad size or a half-applied choice fails in seconds, naming its key.
+    check_choices_kept(cfg)
+    validate_config(cfg)
     from lara.training.run import train
 
     record = train(cfg)

@@ -7,9 +7,8 @@
 #   python src/rig_transfer.py sweep_dir=multirun/azimuth_fade_cpu
 defaults:
   - override /conventions: v1   # the conventions its table in docs/results/ was measured with
+  - override /trainability: azimuth_fade
 sweep_name: azimuth_fade_cpu
-azimuth_bias:
-  fade_steps: 2000
 
 hydra:
   sweep:

@@ -13,8 +13,7 @@ defaults:
   - override /trainability: pretrained_encoder
   - override /query: fourier
 sweep_name: input_embeddings_fourier_query_geometry_free_cpu
-trainer:
-  max_steps: 3000
+# The CPU demo's 3,000 steps (trainer/default.yaml).
 
 hydra:
   sweep:

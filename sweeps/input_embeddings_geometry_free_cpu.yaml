@@ -11,9 +11,7 @@
 defaults:
   - override /trainability: pretrained_encoder
 sweep_name: input_embeddings_geometry_free_cpu
-# The CPU demo's 3,000 steps, no bias at any step.
-trainer:
-  max_steps: 3000
+# The CPU demo's 3,000 steps (trainer/default.yaml), no bias at any step.
 
 hydra:
   sweep:

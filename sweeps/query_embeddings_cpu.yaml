@@ -5,9 +5,7 @@
 defaults:
   - override /experiment: cpu_demo_v1   # the CPU demo these tables were measured with
 sweep_name: query_embeddings_cpu
-# Each point trains the CPU demo model (full val and test splits) for 3,000 steps.
-trainer:
-  max_steps: 3000
+# Each point trains the CPU demo model (full val and test splits) for its 3,000 steps (trainer/default.yaml).
 
 hydra:
   sweep:

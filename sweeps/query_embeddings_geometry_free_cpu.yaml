@@ -8,8 +8,7 @@
 defaults:
   - override /trainability: pretrained_encoder
 sweep_name: query_embeddings_geometry_free_cpu
-trainer:
-  max_steps: 3000
+# The CPU demo's 3,000 steps (trainer/default.yaml).
 
 hydra:
   sweep:

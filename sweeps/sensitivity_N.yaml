@@ -4,6 +4,8 @@
 # Paper: IoU rises with N; N=512 needs 32 GB GPUs. The figure gives no numbers; the values below span its range.
 # Total batch 8: data.total_batch of the paper experiments, reached by gradient accumulation on any device count.
 # The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/sensitivity_N.yaml
+defaults:
+  - override /experiment: paper_setting2_vis0   # the paper's recipe, Setting 2, vis > 0 %
 sweep_name: sensitivity_N
 
 hydra:
@@ -11,6 +13,5 @@ hydra:
     dir: multirun/${sweep_name}
   sweeper:
     params:
-      experiment: paper_setting2_vis0
       latents.N: 64,128,256,512
       seed: 0,1,2

@@ -9,8 +9,7 @@
 defaults:
   - override /trainability: pretrained_encoder
 sweep_name: sensitivity_N_geometry_free_cpu
-trainer:
-  max_steps: 3000
+# The CPU demo's 3,000 steps (trainer/default.yaml).
 
 hydra:
   sweep:

@@ -10,7 +10,6 @@ sweep_name: trainability_cpu
 run_test: false
 trainer:
   max_steps: 1200
-  max_epochs: 100
   val_check_interval: 200
   limit_val_batches: 25
 

@@ -91,7 +91,7 @@ def test_the_model_keys_stay_the_users_keys_on_the_command_line():
 @pytest.mark.parametrize("override, message", [
     ("decoder.heads=3", r"decoder\.heads=3 does not divide decoder\.query_dim=32"),
     ("latents.cross_heads=3", r"latents\.cross_heads=3 does not divide latents\.M=32"),
-    ("decoder.query_downsample=3", r"decoder\.query_downsample=3 must divide the grid shape \(20, 20\)"),
+    ("decoder.query_downsample=3", r"decoder\.query_downsample=3 does not divide the grid shape 20 x 20"),
     ("model.self_heads=3", r"model\.self_heads=3 does not divide latents\.M=32"),  # set on the node itself
 ])
 def test_a_model_error_names_the_config_key(override, message):

@@ -21,9 +21,10 @@ HEAVY = ("torch", "lightning", "torchmetrics", "timm", "cv2")
     "import lara.records",
     "import lara.analysis.report, lara.analysis.findings, lara.analysis.runs, lara.analysis.curves",
     "import lara.analysis.dashboard",
+    "import lara.config_checks, lara.group_choices, lara.wandb_sweeps",  # train.py checks before torch loads
     f"import runpy, sys; sys.argv = ['report.py', '--help']; runpy.run_path({str(REPO / 'src' / 'report.py')!r}, run_name='__main__')",
     f"import runpy, sys; sys.argv = ['dashboard.py', '--help']; runpy.run_path({str(REPO / 'src' / 'dashboard.py')!r}, run_name='__main__')",
-], ids=["records", "analysis", "dashboard", "report.py", "dashboard.py"])
+], ids=["records", "analysis", "dashboard", "config checks", "report.py", "dashboard.py"])
 def test_reading_records_loads_no_torch(code):
     probe = (f"import sys, atexit\n"
              f"atexit.register(lambda: print('LOADED', sorted(m for m in {HEAVY!r} if m in sys.modules)))\n{code}")

@@ -46,6 +46,7 @@ def test_paper_experiments_total_batch_8_fp32_lss_and_no_trainability_option(exp
     assert (cfg.data.total_batch, accumulate) == (8, {1: 4, 4: 1}[devices])
     assert cfg.matmul_precision == "highest" and cfg.trainer.precision == 32
     assert cfg.data.box_raster == "lss"
+    assert cfg.trainer.sync_batchnorm is True  # (official code: SyncBatchNorm over its 4 GPUs)
     assert (cfg.latents.init_std, cfg.decoder.residual, cfg.azimuth_bias.kappa) == (0.02, False, 0.0)
     assert (cfg.azimuth_bias.learned, cfg.azimuth_bias.fade_steps) == (False, 0)
     assert recipe_differences(cfg, experiment) == {}
@@ -135,7 +136,9 @@ def test_metrics_json_records_the_total_batch_the_trainer_steps_on(in_tmp):
                    "data.total_batch=4"])
     record = train(cfg)
     saved = json.loads((in_tmp / "metrics.json").read_text())
-    assert record.status == "ok" and (saved["total_batch"], saved["recipe_differences"]) == (4, None)
+    assert record.status == "ok" and saved["total_batch"] == 4
+    assert saved["batchnorm_samples"] == 2  # accumulation reaches 4 for the gradient, not for batch norm
+    assert saved["recipe_differences"] is None  # train(cfg) outside a Hydra job knows of no experiment choice
     assert saved["global_step"] == 1  # one optimizer step = 2 batches of 2
 
 

@@ -13,6 +13,7 @@ from omegaconf import OmegaConf
 
 from helpers import CONF, REPO, compose_train, run_cli
 from lara.analysis.report import load_runs, summarise, swept_keys, write_report
+from lara.group_choices import dropped_choices
 
 SWEEPS = sorted((REPO / "sweeps").glob("*.yaml"))
 CPU_SWEEPS = [p for p in SWEEPS if p.stem.endswith("_cpu")]
@@ -40,9 +41,15 @@ def test_sweep_file_is_a_seeded_grid_in_a_stable_dir(path):
 
 @pytest.mark.parametrize("path", PAPER_SWEEPS, ids=lambda p: p.stem)
 def test_paper_sweeps_use_the_paper_experiments(path):
-    experiments = grid_of(path)["experiment"]
+    """One experiment: the sweep file's `override /experiment:`; several: an ablation factor of the grid."""
+    grid = grid_of(path)
+    defaults = OmegaConf.load(path).get("defaults", [])
+    chosen = [d["override /experiment"] for d in defaults if "override /experiment" in d]
+    assert bool(chosen) != ("experiment" in grid), f"{path.name}: the experiment is chosen one way"
+    experiments = chosen or grid["experiment"]
+    assert len(experiments) > 1 or "experiment" not in grid
     assert all(e.startswith("paper_setting") and (CONF / "experiment" / f"{e}.yaml").exists() for e in experiments)
-    assert len(grid_of(path)["seed"]) >= 3
+    assert len(grid["seed"]) >= 3
 
 
 # Studies of the CPU recipe itself, with no paper-scale counterpart.
@@ -71,6 +78,27 @@ def test_cpu_sweeps_are_cpu_twins_without_a_clock(path):
         assert paper_twin.exists()
 
 
+def test_the_wandb_sweep_files_are_generated_from_the_hydra_sweeps():
+    from lara.wandb_sweeps import stale_files
+
+    assert stale_files() == [], "sweeps/wandb/ is out of date: run python src/wandb_sweeps.py"
+    check = run_cli(["--check"], REPO, script="wandb_sweeps.py", check=False)
+    assert check.returncode == 0, check.stderr
+
+
+def test_a_hand_edited_or_orphaned_wandb_sweep_file_is_named(tmp_path, monkeypatch):
+    import lara.wandb_sweeps as ws
+
+    monkeypatch.setattr(ws, "WANDB_DIR", tmp_path)
+    assert len(ws.write_all()) == len(SWEEPS) and ws.stale_files() == []
+    edited = tmp_path / SWEEPS[0].name
+    edited.write_text(edited.read_text().replace("seed:", "seeds:"))
+    (tmp_path / "gone.yaml").write_text("program: src/train.py\n")
+    assert ws.stale_files() == [edited, tmp_path / "gone.yaml"]
+    ws.write_all()
+    assert ws.stale_files() == [] and not (tmp_path / "gone.yaml").exists()
+
+
 @pytest.mark.parametrize("path", SWEEPS, ids=lambda p: p.stem)
 def test_wandb_sweep_matches_the_hydra_grid(path):
     spec = yaml.safe_load((path.parent / "wandb" / path.name).read_text())
@@ -87,6 +115,8 @@ def test_every_sweep_point_composes(path):
     for point in (first, last):
         cfg = compose_train([f"sweep={path.stem}", *point])
         assert cfg.sweep_name == path.stem
+        # every swept group choice keeps its values under the sweep file (lara.group_choices)
+        assert dropped_choices(cfg, list(cfg.hydra.overrides.task), dict(cfg.hydra.runtime.choices)) == []
         assert str(cfg.hydra.sweep.dir) == f"multirun/{path.stem}"
 
 

@@ -169,6 +169,37 @@ def test_train_in_process_takes_one_step_and_records_it(tmp_path):
     assert saved["choices"]["experiment"] == "tiny" and saved["overrides"] == ["experiment=tiny", "trainer.fast_dev_run=true"]
 
 
+def test_what_a_run_records_is_the_model_it_built(tmp_path):
+    """The sizes in metrics.json (hparams, config, tags, name, parameter count) are those of the
+    model the run trained: a model built from the recorded config alone has the same shapes."""
+    import torch
+    from omegaconf import OmegaConf
+
+    from lara.data.bev import BevGrid
+    from lara.training.build import build_model, run_tags
+    from lara.training.run import train
+
+    overrides = ["experiment=tiny", "trainer.max_steps=1", "scheduler.warmup_steps=0", "run_test=false", "latents.N=6", "latents.M=16", "latents.L=2",
+                 "decoder.heads=1", "decoder.query_dim=8"]
+    with hydra_job(overrides, tmp_path / "run") as cfg:
+        train(cfg)
+        tags = run_tags(cfg, {})
+    saved = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert {k: saved["hparams"][k] for k in ("latents.N", "latents.M", "latents.L")} == {
+        "latents.N": 6, "latents.M": 16, "latents.L": 2}
+    assert {"N=6", "M=16", "L=2"} <= set(tags)
+    recorded = OmegaConf.create({})
+    for key, value in saved["config"].items():
+        OmegaConf.update(recorded, key, value, force_add=True)
+    grid = BevGrid.from_config(recorded.grid)
+    rebuilt = build_model(recorded, num_cameras=6, grid=grid, num_outputs=1, image_size=recorded.data.image_size)
+    assert tuple(rebuilt.latents.shape) == (6, 16) and len(rebuilt.self_blocks) == 2
+    assert sum(p.numel() for p in rebuilt.parameters()) == saved["num_params"]
+    trained = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=True)["state_dict"]
+    assert {k.removeprefix("model."): tuple(v.shape) for k, v in trained.items() if k.startswith("model.")} == {
+        k: tuple(v.shape) for k, v in rebuilt.state_dict().items()}
+
+
 @pytest.mark.slow  # subprocess CLI run
 def test_cli_fast_dev_run(tmp_path):
     run_cli(["experiment=tiny", "trainer.fast_dev_run=true", "hydra.run.dir=fdr"], tmp_path)

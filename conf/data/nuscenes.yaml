@@ -14,7 +14,7 @@ splits:                    # official split names, or lists of scene names; null
   test: null               # null = the val split (nuScenes test has no public labels)
 grid: ${grid}
 tasks: [vehicle]           # vehicle and/or drivable
-image_size: [224, 480]     # [H, W]: resize to width W, crop the top rows (official LaRa / CVT)
+image_size: [224, 480]     # [H, W]: resize to width W, crop the top rows (paper; official LaRa / CVT)
 image_method: cv2_reduced  # cv2_reduced (fast, default) | pil_bicubic (official code) | cv2_full
 cameras: [CAM_FRONT_LEFT, CAM_FRONT, CAM_FRONT_RIGHT, CAM_BACK_LEFT, CAM_BACK, CAM_BACK_RIGHT]
 min_visibility: 1          # 1 = every vehicle (vis > 0 %); 2 = drop token-1 boxes (vis > 40 %, LaRa's rule)
@@ -22,9 +22,8 @@ box_raster: lss            # lss (official code: LaRa / Lift-Splat / CVT labels)
                            # (lara/data/bev.py; docs/paper_fidelity.md); the default cache dir of centre lacks "-lss"
 include_emergency: true    # false = CVT's vehicle class without vehicle.emergency.*
 auto_prepare: true         # build a missing label cache in prepare_data() instead of failing
-batch_size: 2              # per device
+batch_size: 2              # per device (paper: 2 per GPU)
 total_batch: null          # samples per optimizer step (null: not enforced); reached by gradient accumulation
-shuffle: epoch_seeded      # the training order of epoch e depends only on (seed, e) | global_rng (conventions=v1)
 val_batch_size: null
 num_workers: 4
 pin_memory: true

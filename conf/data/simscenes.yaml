@@ -25,7 +25,6 @@ cache_dir: ${oc.env:LARA_CACHE,${hydra:runtime.cwd}/.cache}/simscenes
 render_processes: null     # processes rendering the cache (null = all cores)
 batch_size: 4              # per device
 total_batch: null          # samples per optimizer step (null: not enforced); reached by gradient accumulation
-shuffle: epoch_seeded      # the training order of epoch e depends only on (seed, e) | global_rng (conventions=v1)
 val_batch_size: null       # null = batch_size
 num_workers: 0             # samples come from memory: workers only add start-up time on a laptop
 pin_memory: false

@@ -12,7 +12,6 @@ name: nuscenes_mini_smoke
 data:
   version: v1.0-mini
   image_size: [112, 240]     # half the paper's 224 x 480 (same crop of the sky)
-  batch_size: 2
   num_workers: 0
   pin_memory: false
 embed_dim: 32

@@ -13,13 +13,10 @@ defaults:
   - override /trainability: paper   # latents N(0, 0.02), non-residual decoder, no azimuth bias
 
 name: paper_setting2_vis0
+# data=nuscenes holds the paper's images and labels: 224 x 480, vis > 0 %, the official code's box
+# raster, batch 2 per device. Keys train.yaml sets for the CPU demo are pinned here at the paper's values.
 data:
-  image_size: [224, 480]   # (paper: 224 x 480)
-  min_visibility: 1
-  box_raster: lss          # (official code: Lift-Splat's rounded corners + cv2.fillPoly)
-  batch_size: 2            # per device (paper: 2 per GPU)
   total_batch: 8           # (paper: 4 GPUs x 2); other device counts accumulate gradients to reach it
-  num_workers: 4
 embed_dim: 128             # MLP_ray width (paper: 128)
 latents:
   N: 256                   # (paper: 256)
@@ -33,7 +30,6 @@ decoder:
   query_dim: 256           # MLP_bev width (official code: 256; paper: 128)
   query_downsample: 1      # one query per cell (official code)
   bev_cnn_width: 64        # (official code: the Lift-Splat BEV CNN, 64)
-azimuth_bias: {learned: false, fade_steps: 0}   # kappa comes from trainability=paper (0: off)
 optim:
   lr: 5.0e-4               # (paper: 5e-4; official code later: 1e-3)
   weight_decay: 1.0e-7     # (paper: 1e-7; official code later: 1e-5)
@@ -48,4 +44,5 @@ trainer:
   max_steps: -1
   precision: 32            # (paper: fp32); trainer=gpu/ddp default to bf16
   gradient_clip_val: null  # (official code: none)
+  sync_batchnorm: true     # (official code: trainer/ddp.yaml, 4 GPUs with SyncBatchNorm: batch norm over the 8 samples)
   log_every_n_steps: 50

@@ -3,5 +3,4 @@
 # linearly to 0 over the first 1,000 steps; the rest of training and every evaluation of the final
 # checkpoint run without it (its saved azimuth_bias_scale is 0).
 latents: {init_std: 1.0}
-decoder: {residual: false}
 azimuth_bias: {kappa: 16.0, fade_steps: 1000}

@@ -6,5 +6,5 @@
 # back to near-uniform and IoU to 0 (docs/trainability.md). The last third of training and every
 # evaluation of the final checkpoint run without the bias. Latents std 1.0.
 latents: {init_std: 1.0, logit_scale: 1.0}
-decoder: {residual: false, logit_scale: 1.0}
+decoder: {logit_scale: 1.0}
 azimuth_bias: {kappa: 16.0, fade_steps: 2000}

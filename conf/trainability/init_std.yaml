@@ -1,5 +1,3 @@
 # @package _global_
 # Only the latent init scale: std 1.0.
 latents: {init_std: 1.0}
-decoder: {residual: false}
-azimuth_bias: {kappa: 0.0}

@@ -2,5 +2,3 @@
 # Latents that compete for the image tokens (slot attention: softmax over the latents in the input
 # cross-attention), latents std 1.0, no azimuth bias.
 latents: {init_std: 1.0, compete: true}
-decoder: {residual: false}
-azimuth_bias: {kappa: 0.0}

@@ -2,5 +2,3 @@
 # Orthogonal latents (RMS entry 1.0) with a learned temperature per latent in the input
 # cross-attention, no azimuth bias.
 latents: {init_std: 1.0, init: orthogonal, temperature: true}
-decoder: {residual: false}
-azimuth_bias: {kappa: 0.0}

@@ -4,5 +4,3 @@
 defaults:
   - /encoder_pretraining: vehicle_masks
 latents: {init_std: 1.0}
-decoder: {residual: false}
-azimuth_bias: {kappa: 0.0}

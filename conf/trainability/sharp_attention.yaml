@@ -5,5 +5,4 @@
 # cell start as the mean of all they see; scaled, each latent starts on its own part of the tokens
 # and each BEV cell on a few latents (docs/trainability.md). Latents std 1.0.
 latents: {init_std: 1.0, logit_scale: 16.0}
-decoder: {residual: false, logit_scale: 8.0}
-azimuth_bias: {kappa: 0.0}
+decoder: {logit_scale: 8.0}

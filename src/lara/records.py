@@ -73,8 +73,8 @@ def result_config(cfg: DictConfig) -> dict:
     for key in RESULT_NEUTRAL_KEYS:  # dropped before resolving: some (cache_dir) need Hydra's runtime
         parent, _, leaf = key.rpartition(".")
         node = OmegaConf.select(cfg, parent) if parent else cfg
-        if isinstance(node, DictConfig) and leaf in node:
-            node.pop(leaf)
+        if isinstance(node, DictConfig) and leaf in node.keys():  # `in node` is False for a ??? value
+            del node[leaf]
     return flat_config(OmegaConf.to_container(cfg, resolve=True))
 
 
@@ -165,7 +165,8 @@ class RunRecord:
     previous_run: str | None = None  # where this dir's previous run was set aside (existing_run=rerun)
     continued_from: dict | None = None  # {"checkpoint", "step", "earlier_wall_time_s"}: this run continued an earlier one
     total_batch: int | None = None  # per device x devices x nodes x accumulation, set when the Trainer exists
-    recipe_differences: dict | None = None  # experiment=paper_*: keys the user changed from its recipe (None otherwise)
+    batchnorm_samples: int | None = None  # samples a batch-norm layer normalises over per forward (official code: 8)
+    recipe_differences: dict | None = None  # keys where the run differs from its experiment alone (None: no experiment)
     extra: dict = field(default_factory=dict)  # keys this version does not know, kept as read
 
     @property

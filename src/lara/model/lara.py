@@ -57,6 +57,18 @@ def initial_latents(num_latents: int, latent_dim: int, init: str, std: float) ->
     raise ValueError(f"latent_init={init!r}: must be one of {list(LATENT_INITS)}")
 
 
+def query_grid_shape(grid_shape: tuple[int, int], query_downsample: int) -> tuple[int, int]:
+    """The shape of the BEV query grid: the output grid `query_downsample` times coarser.
+
+    ValueError when it does not divide the grid (the query embedding is built for this shape
+    before the model, so both read it here).
+    """
+    x, y = grid_shape
+    if query_downsample < 1 or x % query_downsample or y % query_downsample:
+        raise ValueError(f"query_downsample={query_downsample} does not divide the grid shape {x} x {y}")
+    return x // query_downsample, y // query_downsample
+
+
 class LaRa(nn.Module):
     def __init__(
         self,
@@ -98,14 +110,12 @@ class LaRa(nn.Module):
         if num_outputs < 1:
             raise ValueError(f"num_outputs (one per task) must be >= 1, got {num_outputs}")
         x, y = grid.shape
-        if query_downsample < 1 or x % query_downsample or y % query_downsample:
-            raise ValueError(f"query_downsample={query_downsample} does not divide the grid shape {x} x {y}")
         self.grid = grid
-        self.query_shape = (x // query_downsample, y // query_downsample)
-        query_grid_shape = tuple(getattr(query_embedding, "grid_shape", self.query_shape))
-        if query_grid_shape != self.query_shape:
+        self.query_shape = query_grid_shape(grid.shape, query_downsample)
+        built_for = tuple(getattr(query_embedding, "grid_shape", self.query_shape))
+        if built_for != self.query_shape:
             raise ValueError(
-                f"query embedding was built for grid_shape={query_grid_shape} but grid {x} x {y} with "
+                f"query embedding was built for grid_shape={built_for} but grid {x} x {y} with "
                 f"query_downsample={query_downsample} needs {self.query_shape}"
             )
         self.num_cameras = num_cameras

@@ -15,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from lara.config_checks import user_key
 from lara.data.datamodule import BevDataModule
 from lara.geometry import BevGrid
-from lara.model.lara import LaRa
+from lara.model.lara import LaRa, query_grid_shape
 from lara.paths import CONF_DIR
 from lara.training.module import BevSegmentationModule
 from lara.training.total_batch import accumulate_grad_batches
@@ -45,10 +45,6 @@ def build_model(cfg: DictConfig, *, num_cameras: int, grid: BevGrid, num_outputs
     """
     cfg = with_model_node(cfg)
     try:
-        q = int(cfg.model.query_downsample)
-        nx, ny = grid.shape
-        if q < 1 or nx % q or ny % q:
-            raise ValueError(f"query_downsample={q} must divide the grid shape {grid.shape}")
         encoder_cfg = cfg.encoder
         if cfg.get("encoder_pretraining") is not None:
             # trainability=pretrained_encoder: the encoder src/pretrain_encoder.py cached for these settings.
@@ -58,7 +54,7 @@ def build_model(cfg: DictConfig, *, num_cameras: int, grid: BevGrid, num_outputs
                            "checkpoint": str(find_checkpoint(cfg.encoder, cfg.encoder_pretraining))}
         encoder = instantiate(encoder_cfg)
         input_embedding = instantiate(cfg.input_emb, num_cameras=num_cameras)
-        query_embedding = instantiate(cfg.query, grid_shape=(nx // q, ny // q))
+        query_embedding = instantiate(cfg.query, grid_shape=query_grid_shape(grid.shape, int(cfg.model.query_downsample)))
         model = instantiate(cfg.model, _partial_=True)
         return model(
             encoder=encoder,

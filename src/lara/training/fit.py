@@ -57,7 +57,7 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm:
     if cfg.max_minutes:
         kwargs["max_time"] = {"minutes": float(cfg.max_minutes)}
     trainer = L.Trainer(**kwargs, logger=logger, callbacks=callbacks, default_root_dir=str(output_dir))
-    record.total_batch = log_total_batch(trainer, dm.batch_size, log)
+    record.total_batch, record.batchnorm_samples = log_total_batch(trainer, dm.batch_size, bool(cfg.trainer.get("sync_batchnorm")), log)
 
     fit_start = time.time()
     trainer.fit(module, datamodule=dm, ckpt_path=str(ckpt_path) if ckpt_path else None, weights_only=True)

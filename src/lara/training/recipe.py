@@ -1,40 +1,35 @@
-"""Where a run leaves the paper's recipe: its config against `experiment=<paper experiment>` alone.
+"""Where a run leaves its experiment's recipe: its config against `experiment=<name>` alone.
 
 A command-line choice (trainability=azimuth, latents.N=64, input_emb=plucker, ...) wins over the
-experiment's; the run then says so at start and records the keys in metrics.json.
+experiment's (lara.group_choices refuses one that would be half applied); the run says at start
+which keys left the recipe and records them in metrics.json.
 """
 
 from __future__ import annotations
 
 import logging
 
-from omegaconf import OmegaConf
-
 from lara.paths import CONF_DIR
-from lara.records import flat_config
+from lara.records import result_config
 
 log = logging.getLogger(__name__)
 
-# Experiments that are the paper's recipe (conf/experiment/).
+# Experiments that are the paper's recipe (conf/experiment/): leaving them is a warning.
 PAPER_EXPERIMENTS = ("paper_setting2_vis0", "paper_setting1_vis40", "paper_setting2_vis40", "nuscenes_drivable")
-# What makes the recipe: the model, the optimisation, the labels and the images. Not compared:
-# paths, workers, loggers, per-device batch and devices (data.total_batch is compared instead).
-RECIPE_KEYS = (
-    "grid", "encoder.name", "encoder.pretrained", "encoder.out_channels", "input_emb", "query", "embed_dim",
-    "latents", "decoder", "azimuth_bias", "optim", "scheduler", "matmul_precision", "max_minutes",
-    "data.image_size", "data.min_visibility", "data.box_raster", "data.total_batch", "data.tasks",
-    "data.include_emergency", "data.cameras", "data.image_method",
-    "trainer.max_epochs", "trainer.max_steps", "trainer.precision", "trainer.gradient_clip_val",
+# Besides the result-neutral keys (lara.records.RESULT_NEUTRAL_KEYS: names, paths, loggers,
+# launchers, workers, `model`, whose values are the user-facing keys'), keys that are not the
+# recipe: the seed (a replica), what the run does after fit or with a checkpoint, and where it
+# runs: the per-device batch and the devices (data.total_batch is compared instead).
+NOT_RECIPE = (
+    "seed", "run_test", "ckpt_path", "fail_for_test", "encoder.checkpoint", "callbacks",
+    "data.pin_memory", "data.batch_size", "data.val_batch_size", "data.auto_prepare",
+    "trainer.devices", "trainer.num_nodes", "trainer.accelerator", "trainer.strategy", "trainer.log_every_n_steps",
 )
 
 
 def recipe_values(cfg) -> dict:
-    """Flat {dotted key: resolved value} of the RECIPE_KEYS of a config."""
-    nodes = {}
-    for key in RECIPE_KEYS:
-        node = OmegaConf.select(cfg, key, default=None)
-        nodes[key] = OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
-    return flat_config(nodes)
+    """Flat {dotted key: resolved value} of a config's recipe (result_config without NOT_RECIPE)."""
+    return {k: v for k, v in result_config(cfg).items() if not any(k == n or k.startswith(n + ".") for n in NOT_RECIPE)}
 
 
 def compose_experiment(experiment: str):
@@ -50,15 +45,18 @@ def compose_experiment(experiment: str):
 
 
 def recipe_differences(cfg, experiment: str | None) -> dict | None:
-    """{key: {"recipe": value, "run": value}} where a paper experiment's run differs from its recipe.
+    """{key: {"recipe": value, "run": value}} for every key where the run differs from `experiment=<name>` alone.
 
-    None when `experiment` is not one of PAPER_EXPERIMENTS; logs a warning when a key differs.
+    None without an experiment. Logs the keys at start: a warning for the paper's experiments.
     """
-    if experiment not in PAPER_EXPERIMENTS:
+    if experiment is None:
         return None
     recipe, run = recipe_values(compose_experiment(experiment)), recipe_values(cfg)
     diff = {k: {"recipe": recipe.get(k), "run": run.get(k)} for k in sorted(set(recipe) | set(run)) if recipe.get(k) != run.get(k)}
     if diff:
-        log.warning("the recipe is no longer the paper's: %s",
-                    "; ".join(f"{k}={v['run']!r} (paper recipe: {v['recipe']!r})" for k, v in diff.items()))
+        paper = experiment in PAPER_EXPERIMENTS
+        log.log(logging.WARNING if paper else logging.INFO, "%s: %s",
+                "the recipe is no longer the paper's" if paper else f"this run differs from experiment={experiment}",
+                "; ".join(f"{k}={v['run']!r} ({'paper recipe' if paper else 'experiment'}: {v['recipe']!r})"
+                          for k, v in diff.items()))
     return diff

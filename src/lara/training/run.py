@@ -20,6 +20,7 @@ from lightning.pytorch.utilities.exceptions import SIGTERMException
 from omegaconf import DictConfig, OmegaConf
 
 from lara.config_checks import validate_config
+from lara.group_choices import check_choices_kept
 from lara.training import resume
 from lara.run_lock import hold_run_dir
 from lara.training.checkpoints import SIGTERM_EXIT, check_checkpoint, sigterm_ends_the_run
@@ -38,6 +39,7 @@ def _checked(cfg: DictConfig) -> Path | None:
     The one place the config is checked for a run (src/train.py checks it before its imports too,
     so a bad value fails in a second; this call covers the Python API and sweep points).
     """
+    check_choices_kept(cfg)
     validate_config(cfg)
     if cfg.existing_run not in resume.EXISTING_RUN:
         raise ValueError(f"existing_run must be one of {list(resume.EXISTING_RUN)}, got {cfg.existing_run!r}")
@@ -77,7 +79,7 @@ def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, mu
         choices={k: choices.get(k) for k in CHOICE_GROUPS},
         hparams={k: OmegaConf.select(cfg, k, default=None) for k in HPARAM_KEYS},
         config=config,
-        recipe_differences=recipe_differences(cfg, choices.get("experiment")),  # None: not a paper experiment
+        recipe_differences=recipe_differences(cfg, choices.get("experiment")),  # None: no experiment
         output_dir=str(output_dir.resolve()),
         continued_from=None if ckpt_path is None else {
             "checkpoint": str(ckpt_path),

@@ -53,9 +53,23 @@ def accumulate_grad_batches(cfg) -> int | None:
     return accumulation(total, cfg.data.batch_size, devices, t.get("num_nodes") or 1)
 
 
-def log_total_batch(trainer, batch_size: int, log) -> int:
-    """Log and return the total batch the Trainer really steps on."""
+# The official code trains 4 GPUs x 2 samples with SyncBatchNorm (its configs/trainer/ddp.yaml):
+# every batch-norm layer normalises over 8 samples (8 x 6 camera images in the image encoder).
+OFFICIAL_BATCHNORM_SAMPLES = 8
+
+
+def log_total_batch(trainer, batch_size: int, sync_batchnorm: bool, log) -> tuple[int, int]:
+    """Log and return (the total batch the Trainer steps on, the samples a batch-norm layer normalises over).
+
+    Accumulated batches reach the total batch for the gradient, not for batch norm: each forward
+    normalises over its own batch, or over every device's when SyncBatchNorm is on (trainer.sync_batchnorm).
+    """
     total = int(batch_size) * trainer.world_size * trainer.accumulate_grad_batches
     log.info("total batch %d = %d per device x %d devices x %d nodes x %d accumulated batches", total, batch_size,
              trainer.num_devices, trainer.num_nodes, trainer.accumulate_grad_batches)
-    return total
+    synced = sync_batchnorm and trainer.world_size > 1  # Lightning applies SyncBatchNorm under DDP only
+    batchnorm = int(batch_size) * (trainer.world_size if synced else 1)
+    log.info("batch norm normalises over %d samples per forward (%s; official code: %d, 4 GPUs x 2 synchronised)",
+             batchnorm, f"synchronised over {trainer.world_size} devices" if synced else "one device's batch",
+             OFFICIAL_BATCHNORM_SAMPLES)
+    return total, batchnorm
