@@ -16,6 +16,7 @@ defaults:
                                # | residual | azimuth | azimuth_std | all | the geometry-free candidates (docs/trainability.md)
   - experiment: null
   - sweep: null
+  - optim_recipe: null     # official_code: the official code's later AdamW 1e-3, weight decay 1e-5, StepLR(20, 0.1)
   - debug: null            # fast_dev_run | overfit | limit | profiler (conf/debug/)
 
 name: lara                 # run name (W&B run name, summary table title)

@@ -286,3 +286,13 @@ def test_stride16_cell_k_lands_on_stride8_cell_2k():
     # At the CPU demo's 56 x 120 images (7 x 15 over 4 x 8 cells) it is the official resize, bit for bit.
     x16 = torch.randn(2, 3, 4, 8)
     assert torch.equal(upsample_stride16(x16, (7, 15)), upsample_stride16(x16, (7, 15), "stretch"))
+
+
+def test_the_official_codes_later_recipe_is_a_named_choice_over_the_paper_experiment():
+    """The paper's AdamW 5e-4 constant, wd 1e-7 stays the default; optim_recipe=official_code gives the code's."""
+    paper = compose(["experiment=paper_setting2_vis0", "data.dataroot=/x"])
+    assert (paper.optim.lr, paper.optim.weight_decay, paper.scheduler.name) == (5e-4, 1e-7, "constant")
+    code = compose(["experiment=paper_setting2_vis0", "optim_recipe=official_code", "data.dataroot=/x"])
+    assert (code.optim.lr, code.optim.weight_decay) == (1e-3, 1e-5)
+    assert (code.scheduler.name, code.scheduler.step_size_epochs, code.scheduler.gamma) == ("step", 20, 0.1)
+    assert set(recipe_differences(code, "paper_setting2_vis0")) == {"optim.lr", "optim.weight_decay", "scheduler.name"}

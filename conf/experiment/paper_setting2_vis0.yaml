@@ -35,6 +35,7 @@ optim:
   weight_decay: 1.0e-7     # (paper: 1e-7; official code later: 1e-5)
   pos_weight: 2.13         # (official code: from Lift-Splat)
 scheduler: {name: constant, warmup_steps: 0}   # (paper: constant; official code later: StepLR 20 epochs x 0.1)
+# The official code's later recipe instead: optim_recipe=official_code (conf/optim_recipe/).
 metrics:
   distance_bands: [[0, 20], [20, 35], [35, 50]]
 max_minutes: null
