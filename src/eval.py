@@ -6,7 +6,7 @@ from omegaconf import DictConfig
 
 @hydra.main(config_path="../conf", config_name="eval", version_base="1.3")
 def main(cfg: DictConfig):
-    from lara.evaluation.checkpoint import evaluate
+    from lara.evaluation.evaluate_checkpoint import evaluate
 
     evaluate(cfg)
 

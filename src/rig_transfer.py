@@ -3,7 +3,7 @@ run of a sweep on changed camera rigs (conf/rig_transfer.yaml) and writes one ta
 
 Output: <sweep_dir>/rig_transfer/ (results.json, rig_transfer.md, .csv, .png; with docs_dir=docs/results
 also docs/results/<sweep>_rig_transfer.md); see
-lara.evaluation.rig_transfer. Re-running resumes: finished evaluations are not repeated.
+lara.evaluation.rig_transfer_runs. Re-running resumes: finished evaluations are not repeated.
 """
 
 import hydra
@@ -12,8 +12,8 @@ from omegaconf import DictConfig, OmegaConf
 
 @hydra.main(config_path="../conf", config_name="rig_transfer", version_base="1.3")
 def main(cfg: DictConfig):
-    from lara.evaluation.rig import parse_conditions
-    from lara.evaluation.rig_transfer import write_rig_transfer
+    from lara.evaluation.rig_changes import parse_conditions
+    from lara.evaluation.rig_transfer_runs import write_rig_transfer
 
     conditions = parse_conditions(OmegaConf.to_container(cfg.conditions, resolve=True))
     result = write_rig_transfer(

@@ -16,7 +16,7 @@ import torch
 from helpers import REPO, compose, run_cli
 from nbclient import NotebookClient
 
-from lara.analysis.attention import (
+from lara.evaluation.attention_metrics import (
     azimuth_bins,
     column_azimuths,
     directional_intensity,
@@ -239,7 +239,7 @@ def test_cli_writes_the_json_and_the_plots(tiny_checkpoints, tmp_path):
 
 
 def test_the_study_matches_the_metric_on_the_model_attention(tiny_checkpoints, tmp_path):
-    """attention.json's number is the metric of lara.analysis.attention on the model's own attention."""
+    """attention.json's number is the metric of lara.evaluation.attention_metrics on the model's own attention."""
     from lara.evaluation.attention_study import load_attention_model
 
     record = attention_study(tiny_checkpoints["cam_idx_fourier"], tmp_path, num_samples=1, num_plot_samples=0,

@@ -14,7 +14,8 @@ import pytest
 from omegaconf import OmegaConf
 
 from helpers import CONF, REPO, compose
-from lara.config_checks import ConfigError, attention_score_gib, check_eval_overrides, checkpoint_identity, config_problems, validate_config
+from lara.config_checks import ConfigError, attention_score_gib, config_problems, validate_config
+from lara.eval_checks import check_eval_overrides, checkpoint_identity
 
 PYTHON = sys.executable
 ENV = {**os.environ, "PYTHONPATH": str(REPO / "src"), "WANDB_MODE": "disabled"}

@@ -16,7 +16,7 @@ from __future__ import annotations
 import pytest
 from omegaconf import OmegaConf
 
-from helpers import compose
+from helpers import compose, flatten
 
 INPUT_EMBEDDINGS_CPU_FIRST_POINT = {
     'azimuth_bias.fade_steps': 0,
@@ -158,16 +158,7 @@ FIRST_POINTS = {
 def flat_config(overrides) -> dict:
     cfg = compose(overrides)
     cfg.data.cache_dir = None
-    flat = {}
-
-    def walk(prefix, value):
-        if isinstance(value, dict):
-            for k, v in value.items():
-                walk(f"{prefix}.{k}" if prefix else k, v)
-        else:
-            flat[prefix] = value
-
-    walk("", OmegaConf.to_container(cfg, resolve=True))
+    flat = flatten(OmegaConf.to_container(cfg, resolve=True))
     for guard in ("max_minutes", "memory_limit_gib"):  # limits a run is checked against, not part of what it trains
         flat.pop(guard)
     return flat

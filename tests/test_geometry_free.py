@@ -15,7 +15,7 @@ from omegaconf import OmegaConf
 
 from helpers import REPO, compose
 from lara.geometry import BevGrid
-from lara.model.attention import MultiHeadAttention, attention_weights, competitive_attention_weights
+from lara.model.attention_layers import MultiHeadAttention, attention_weights, competitive_attention_weights
 from lara.model.lara import initial_latents
 from lara.training.build import build_datamodule, build_model, build_module
 

@@ -6,10 +6,10 @@ import yaml
 from hydra import compose as hydra_compose
 from hydra import initialize_config_dir
 
-from helpers import CONF, run_cli
+from helpers import CONF, flatten, run_cli
 from lara.config_checks import ConfigError
 from lara.group_choices import check_choices_kept, dropped_choices, merge_order, option_values
-from lara.training.recipe import recipe_differences
+from lara.recipe import recipe_differences
 
 GROUPS = ("conventions", "trainability", "data", "encoder", "query", "input_emb", "grid")
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
@@ -40,17 +40,7 @@ def _own_values(group: str, option: str) -> dict:
     loaded.pop("defaults", None)
     if "@package _global_" not in path.read_text().split("\n", 1)[0]:
         loaded = {group: loaded}
-    flat = {}
-
-    def walk(prefix, value):
-        if isinstance(value, dict):
-            for k, v in value.items():
-                walk(f"{prefix}.{k}" if prefix else k, v)
-        else:
-            flat[prefix] = value
-
-    walk("", loaded)
-    return flat
+    return flatten(loaded)
 
 
 def _select(container: dict, key: str):

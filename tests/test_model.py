@@ -10,7 +10,7 @@ import torch.nn.functional as F
 from lara.embeddings.input import CameraIndexEmbedding, RayEmbedding
 from lara.embeddings.query import CoordsRadialQuery
 from lara.geometry import BevGrid, camera_rotation, rigid_transform
-from lara.model.attention import CrossAttentionBlock, MultiHeadAttention
+from lara.model.attention_layers import CrossAttentionBlock, MultiHeadAttention
 from lara.model.bev_cnn import BevDecoderCNN
 from lara.model.image_encoder import ImageEncoder
 from lara.model.lara import LaRa

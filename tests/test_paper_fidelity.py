@@ -15,7 +15,7 @@ from omegaconf import OmegaConf, open_dict
 
 from helpers import CONF, REPO, compose
 from lara.geometry import BevGrid
-from lara.training.recipe import PAPER_EXPERIMENTS, recipe_differences
+from lara.recipe import PAPER_EXPERIMENTS, recipe_differences
 from lara.training.total_batch import accumulate_grad_batches, accumulation, count_devices
 
 PAPER = [e for e in PAPER_EXPERIMENTS if e.startswith("paper_")] + ["nuscenes_drivable"]
@@ -123,7 +123,7 @@ def test_a_command_line_choice_wins_over_the_experiment_and_is_reported():
 
 def test_a_changed_recipe_is_printed(caplog):
     cfg = compose(["experiment=paper_setting2_vis0", "trainability=all", "data.dataroot=/x"])
-    with caplog.at_level("WARNING", logger="lara.training.recipe"):
+    with caplog.at_level("WARNING", logger="lara.recipe"):
         diff = recipe_differences(cfg, "paper_setting2_vis0")
     assert sorted(diff) == ["azimuth_bias.kappa", "decoder.residual", "latents.init_std"]
     assert "the recipe is no longer the paper's: azimuth_bias.kappa=16.0 (paper recipe: 0.0)" in caplog.text

@@ -14,9 +14,9 @@ from lightning.pytorch.trainer.states import TrainerFn
 
 from helpers import compose, run_cli
 from lara.data.batch import NUSCENES_CAMERAS
-from lara.evaluation import checkpoint as eval_checkpoint
-from lara.evaluation import rig_transfer
-from lara.evaluation.rig import Condition, PerturbedRig, kept_camera_indices, parse_conditions
+from lara.evaluation import evaluate_checkpoint as eval_checkpoint
+from lara.evaluation import rig_transfer_runs as rig_transfer
+from lara.evaluation.rig_changes import Condition, PerturbedRig, kept_camera_indices, parse_conditions
 from lara.training.build import build_datamodule
 
 
@@ -217,7 +217,7 @@ def test_evaluate_checkpoint_changes_only_the_named_data_keys(tiny_sweep, monkey
 def test_a_run_that_learnt_nothing_is_left_out_of_the_changes(tmp_path):
     """A model at 0 IoU on the training rig cannot lose anything: its zero changes would pull the
     mean change towards 0, so it is named under the change table instead of counted in it."""
-    from lara.analysis.rig_transfer import to_markdown, write_csv
+    from lara.analysis.rig_transfer_tables import to_markdown, write_csv
 
     conditions = parse_conditions({"nominal": {}, "raised": {"data": {"rig": "raised"}}})
     ious = {("rays", 0, "nominal"): 0.20, ("rays", 0, "raised"): 0.15, ("rays", 1, "nominal"): 0.0,

@@ -1,18 +1,16 @@
-"""Checks of a composed config before anything is built, and of what eval is given.
+"""Checks of a composed train config before anything is built.
 
 validate_config(cfg) looks at every size, count and probability of a train config (the one
 src/train.py composes) and raises one ConfigError listing every problem, each as
 `key=value: what is allowed`. It imports no torch / Lightning / lara model code, so a refused
 config fails in the time Hydra takes to compose it, before the model imports.
-
-check_eval_overrides(eval_cfg, checkpoint_cfg) refuses model choices given to eval that differ
-from the checkpoint's (eval builds the checkpoint's model, so they would be ignored), and
-checkpoint_identity(path, ckpt) is what eval's metrics.json records of the checkpoint it read.
+OutputDirCheck (a Hydra callback) names an unwritable output dir in one line. What eval is given
+is checked in lara.eval_checks; a command-line choice a bundle would overwrite, in
+lara.group_choices.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 import re
@@ -34,11 +32,6 @@ NUSCENES_IMAGE_HW = (900, 1600)
 TASKS = ("vehicle", "drivable")
 SCHEDULERS = ("constant", "step", "cosine", "hold_cosine")
 MATMUL_PRECISIONS = ("highest", "high", "medium")
-# Config groups that make the model: build.build_model reads these (and the grid).
-MODEL_KEYS = ("encoder", "input_emb", "query", "embed_dim", "latents", "decoder", "azimuth_bias")
-# Keys eval.yaml takes itself; any other key given to eval belongs to the checkpoint's config.
-EVAL_KEYS = ("ckpt_path", "split", "eval", "trainer", "data", "grid", "hydra")
-
 _ABSENT = object()
 
 
@@ -487,65 +480,3 @@ class OutputDirCheck(Callback):
             check_writable_dir(key, path)
         except ConfigError as err:
             raise SystemExit(f"error: {err}") from None
-
-
-# ----------------------------------------------------------------------------- eval
-
-
-def check_eval_overrides(eval_cfg: DictConfig, checkpoint_cfg) -> None:
-    """Refuse keys given to eval that are not eval's own and differ from the checkpoint's config.
-
-    eval builds the model the checkpoint was trained with, so `+input_emb=...` or
-    `+latents.N=...` cannot change it; a value equal to the checkpoint's is accepted.
-    """
-    given = OmegaConf.to_container(eval_cfg, resolve=False)
-    recorded = checkpoint_cfg if isinstance(checkpoint_cfg, dict) else OmegaConf.to_container(checkpoint_cfg)
-    problems = []
-    for top in sorted(k for k in given if k not in EVAL_KEYS):
-        pairs = list(_flatten(given[top], top))
-        target = f"{top}._target_"
-        if any(key == target and _lookup(recorded, key) != value for key, value in pairs):
-            pairs = [(key, value) for key, value in pairs if key == target]  # another class: its options are noise
-        for key, value in pairs:
-            stored = _lookup(recorded, key)
-            if stored is _ABSENT:
-                problems.append(f"{key}={show(value)}: the checkpoint's config has no such key")
-            elif stored != value:
-                problems.append(f"{key}={show(value)}: the checkpoint was trained with {key}={show(stored)}")
-    if problems:
-        raise ConfigError(
-            "eval builds the model stored in the checkpoint, so these overrides would be ignored; drop them "
-            f"(eval takes {', '.join(k for k in EVAL_KEYS if k != 'hydra')}):\n  " + "\n  ".join(problems)
-        )
-
-
-def _flatten(value, prefix: str):
-    """(dotted key, leaf value) pairs of a nested dict."""
-    if isinstance(value, dict):
-        for k, v in value.items():
-            yield from _flatten(v, f"{prefix}.{k}")
-    else:
-        yield prefix, value
-
-
-def _lookup(tree: dict, key: str):
-    """tree["a"]["b"] for key "a.b", or _ABSENT."""
-    for part in key.split("."):
-        if not isinstance(tree, dict) or part not in tree:
-            return _ABSENT
-        tree = tree[part]
-    return tree
-
-
-def checkpoint_identity(path, ckpt: dict) -> dict:
-    """What eval's metrics.json records of the checkpoint it evaluated: its file's sha256 and model config."""
-    digest = hashlib.sha256()
-    with Path(path).open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    config = ckpt.get("lara_config") or {}
-    return {
-        "checkpoint_sha256": digest.hexdigest(),
-        "checkpoint_model": {k: config[k] for k in MODEL_KEYS if k in config},
-        "checkpoint_choices": ckpt.get("lara_choices"),
-    }

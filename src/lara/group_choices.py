@@ -19,6 +19,7 @@ from functools import lru_cache
 from omegaconf import OmegaConf
 
 from lara.config_checks import ConfigError, show
+from lara.hydra_context import hydra_context
 from lara.paths import CONF_DIR
 from lara.records import flat_config
 
@@ -173,12 +174,9 @@ def check_choices_kept(cfg, overrides: list[str] | None = None, choices: dict | 
     overrides and choices default to the current Hydra job's (no check outside a Hydra job).
     """
     if overrides is None or choices is None:
-        from hydra.core.hydra_config import HydraConfig
-
-        if not HydraConfig.initialized():
+        _, choices, overrides, _ = hydra_context()
+        if not choices:  # not a Hydra job
             return
-        hc = HydraConfig.get()
-        overrides, choices = list(hc.overrides.task), dict(hc.runtime.choices)
     lines = dropped_choices(cfg, overrides, choices)
     if lines:
         raise ConfigError(

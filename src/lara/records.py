@@ -227,7 +227,7 @@ class EvalRecord:
     extrinsic_noise_deg: float = 0.0
     wall_time_s: float | None = None
     output_dir: str | None = None
-    # which model was evaluated (lara.config_checks.checkpoint_identity): the file's hash, the
+    # which model was evaluated (lara.eval_checks.checkpoint_identity): the file's hash, the
     # model part of its training config and its group choices
     checkpoint_sha256: str | None = None
     checkpoint_model: dict | None = None

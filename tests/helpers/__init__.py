@@ -6,11 +6,11 @@ in tests/conftest.py.
 """
 
 from helpers.cli import only_run_dir, run_cli, train_one_step
-from helpers.config import CONF, REPO, compose, compose_train, hydra_job
+from helpers.config import CONF, REPO, compose, compose_train, flatten, hydra_job
 from helpers.records import write_run
 from helpers.nuscenes_fixture import FIXTURE, KEYFRAME, SHARED, make_dataroot, require_fixture
 
 __all__ = [
-    "CONF", "FIXTURE", "KEYFRAME", "REPO", "SHARED", "compose", "compose_train", "hydra_job", "make_dataroot", "only_run_dir",
+    "CONF", "FIXTURE", "flatten", "KEYFRAME", "REPO", "SHARED", "compose", "compose_train", "hydra_job", "make_dataroot", "only_run_dir",
     "require_fixture", "run_cli", "train_one_step", "write_run",
 ]

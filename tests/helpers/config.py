@@ -10,6 +10,21 @@ from lara.paths import CONF_DIR, REPO
 CONF = CONF_DIR  # the tests compose the configs of the checkout that `lara` is imported from
 
 
+def flatten(tree: dict) -> dict:
+    """{dotted key: leaf} of a nested dict, written here rather than taken from lara (the tests check lara's)."""
+    flat = {}
+
+    def walk(prefix, value):
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else k, v)
+        else:
+            flat[prefix] = value
+
+    walk("", tree)
+    return flat
+
+
 def compose(overrides=(), config_name="train"):
     """Compose a config as src/train.py would (without running the job)."""
     from hydra import compose as hydra_compose

@@ -33,5 +33,5 @@ PAPER_FINDINGS: dict[str, str] = {
     "latents.L": "paper Fig. 3 (nuScenes): no clear trend in L",
 }
 # Supplementary, table "Impact of ray embedding on cross-camera attention consistency" (nuScenes):
-# the MSE on overlaps of the input-to-latent attention (lara.analysis.attention).
+# the MSE on overlaps of the input-to-latent attention (lara.evaluation.attention_metrics).
 PAPER_MSE_ON_OVERLAPS: dict[str, float] = {"cam_idx_fourier": 0.0896, "rays": 0.0068}

@@ -95,7 +95,7 @@ class BevDataModule(L.LightningDataModule):
 
     def wrap_datasets(self, wrap: Callable[[Dataset], Dataset]) -> None:
         """Make every split through `wrap` (Dataset -> Dataset): evaluation's rig changes
-        (lara.evaluation.rig). Call it before any split is made."""
+        (lara.evaluation.rig_changes). Call it before any split is made."""
         if self.datasets:
             raise RuntimeError(f"wrap_datasets() after the splits {sorted(self.datasets)} were made")
         self._wrap = wrap

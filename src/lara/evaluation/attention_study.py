@@ -12,7 +12,7 @@ the split with `return_attention=True`. Written to `out_dir`:
     sample<k>/polar_heads.png          one plot per head, averaged over latents
     sample<k>/polar_latents.png        one plot per latent, averaged over heads
 
-for the first `num_plot_samples` samples. The maths is in lara.analysis.attention.
+for the first `num_plot_samples` samples. The maths is in lara.evaluation.attention_metrics.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Subset
 
-from lara.analysis.attention import (
+from lara.evaluation.attention_metrics import (
     attention_overlay,
     azimuth_bins,
     column_azimuths,
@@ -39,7 +39,7 @@ from lara.analysis.attention import (
 from lara.analysis.paper import PAPER_MSE_ON_OVERLAPS
 from lara.embeddings.input import INPUT_EMBEDDINGS
 from lara.model.lara import LaRa
-from lara.evaluation.checkpoint import checkpoint_config, load_weights
+from lara.evaluation.evaluate_checkpoint import checkpoint_config, load_weights
 from lara.training.build import build_datamodule, build_module
 from lara.training.checkpoints import load_checkpoint
 
@@ -275,7 +275,7 @@ def attention_over_sweep(
     """
     from tqdm.auto import tqdm
 
-    from lara.analysis.attention import overlap_table
+    from lara.evaluation.attention_metrics import overlap_table
     from lara.analysis.runs import load_runs, run_checkpoint
     from lara.atomic import write_json
 

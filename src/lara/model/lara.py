@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from lara.geometry import BevGrid
-from lara.model.attention import CrossAttentionBlock, SelfAttentionBlock, check_heads
+from lara.model.attention_layers import CrossAttentionBlock, SelfAttentionBlock, check_heads
 from lara.model.azimuth_prior import AzimuthPrior, load_old_prior_keys
 from lara.model.bev_cnn import BevDecoderCNN
 

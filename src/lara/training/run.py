@@ -24,11 +24,11 @@ from lara.group_choices import check_choices_kept
 from lara.training import resume
 from lara.run_lock import hold_run_dir
 from lara.training.checkpoints import SIGTERM_EXIT, check_checkpoint, sigterm_ends_the_run
-from lara.training.context import hydra_context
+from lara.hydra_context import hydra_context
 from lara.training.fit import build, finish_wandb, fit
-from lara.training.recipe import recipe_differences
+from lara.recipe import recipe_differences
 from lara.records import CHOICE_GROUPS, HPARAM_KEYS, RunRecord, result_config
-from lara.training.summary import print_summary
+from lara.run_summary import print_summary
 
 log = logging.getLogger(__name__)
 

@@ -1,4 +1,4 @@
-"""Rig-transfer tables: results.json of lara.evaluation.rig_transfer -> markdown, CSV and a plot.
+"""Rig-transfer tables: results.json of lara.evaluation.rig_transfer_runs -> markdown, CSV and a plot.
 
 Each entry of results.json is one run under one condition: {run, overrides, seed, condition,
 status (ok | n/a | failed), iou, reason}. The tables give, per sweep setting and condition, the
@@ -13,12 +13,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from lara.analysis.runs import SEED_KEY, Run, format_pm, mean_std, setting_label, setting_sort_key, swept_keys
 
-if TYPE_CHECKING:
-    from lara.evaluation.rig import Condition
+
+class Condition(Protocol):
+    """What the tables read of a rig change (lara.evaluation.rig_changes.Condition has it)."""
+
+    name: str
+    about: str
 
 # ----------------------------------------------------------------------------- table
 

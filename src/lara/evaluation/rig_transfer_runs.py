@@ -14,7 +14,7 @@ calibration wrong by a few degrees (same images), a camera removed. A condition 
 
 Results go to `<sweep_dir>/rig_transfer/`: results.json (one entry per run x condition, written
 after every evaluation, so an interrupted command resumes where it stopped), and the tables of
-lara.analysis.rig_transfer: rig_transfer.md (IoU per condition, mean ± std over seeds, and the
+lara.analysis.rig_transfer_tables: rig_transfer.md (IoU per condition, mean ± std over seeds, and the
 change from the first condition), rig_transfer.csv and rig_transfer.png. A model that cannot
 take a condition by construction (a camera-index embedding with a camera removed) is reported
 n/a with the reason; any other error is reported as failed, with its message, and the other
@@ -30,12 +30,12 @@ import time
 import traceback
 from pathlib import Path
 
-from lara.analysis import rig_transfer as tables
+from lara.analysis import rig_transfer_tables as tables
 from lara.analysis.runs import load_runs, run_checkpoint
 from lara.atomic import write_json
 from lara.embeddings.input import CameraCountError
-from lara.evaluation.checkpoint import evaluate_checkpoint
-from lara.evaluation.rig import Condition
+from lara.evaluation.evaluate_checkpoint import evaluate_checkpoint
+from lara.evaluation.rig_changes import Condition
 
 
 def evaluate_all(

@@ -8,14 +8,15 @@ from pathlib import Path
 import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
-from lara.config_checks import ConfigError, check_eval_overrides, checkpoint_identity
-from lara.evaluation.rig import PerturbedRig, kept_camera_indices
+from lara.config_checks import ConfigError
+from lara.eval_checks import check_eval_overrides, checkpoint_identity
+from lara.evaluation.rig_changes import PerturbedRig, kept_camera_indices
 from lara.training.build import build_datamodule, build_module, trainer_kwargs
 from lara.training.callbacks import BevExampleImages
 from lara.training.checkpoints import load_checkpoint
-from lara.training.context import hydra_context
+from lara.hydra_context import hydra_context
 from lara.records import EvalRecord
-from lara.training.summary import print_summary
+from lara.run_summary import print_summary
 
 
 def checkpoint_config(ckpt_path, ckpt: dict, *, data=None, grid=None, data_updates=None) -> DictConfig:
@@ -78,7 +79,7 @@ def evaluate_checkpoint(
     The model and, unless `data` (a whole data config: another dataset) is given, the data come
     from the config stored in the checkpoint; `data_updates` (e.g. {"rig": "raised"}) changes
     keys of that data config. `drop_cameras` / `extrinsic_noise_deg` change the rig the model is
-    shown (lara.evaluation.rig.PerturbedRig). `quiet` hides Lightning's progress bar and banners.
+    shown (lara.evaluation.rig_changes.PerturbedRig). `quiet` hides Lightning's progress bar and banners.
     Nothing is written (no logger, no checkpoints) but what `callbacks` write (eval.py: a PNG of a
     prediction); `output_dir` is Lightning's root dir, where such callbacks write.
     `checkpoint`: the file's content when the caller has already loaded it (it is read once).
