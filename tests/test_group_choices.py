@@ -11,7 +11,7 @@ from lara.config_checks import ConfigError
 from lara.group_choices import check_choices_kept, dropped_choices, merge_order, option_values
 from lara.recipe import recipe_differences
 
-GROUPS = ("conventions", "trainability", "data", "encoder", "query", "input_emb", "grid")
+GROUPS = ("conventions", "trainability", "data", "encoder", "query", "input_emb", "grid", "optim_recipe")
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
 
 # The combinations that cannot work as written, and why (the rest of the matrix must compose with
@@ -93,8 +93,9 @@ def test_a_key_given_on_the_command_line_settles_the_conflict(tmp_path):
             assert refused == [] and list(cfg.data.image_size) == yaml.safe_load(size)
         cfg, refused = lines("experiment=paper_setting2_vis0", "data=nuscenes", "data.dataroot=/x")
         assert refused == [] and cfg.data.total_batch == 8  # the README's command: the experiment's own data choice
+        cfg = hydra_compose("train", ["experiment=tiny", "grid=setting2"], return_hydra_config=True)
         with pytest.raises(ConfigError, match="half applied"):
-            check_choices_kept(cfg, ["experiment=tiny", "grid=setting2"], {"experiment": "tiny", "grid": "setting2"})
+            check_choices_kept(cfg, list(cfg.hydra.overrides.task), dict(cfg.hydra.runtime.choices))
 
 
 def test_a_half_applied_choice_is_refused_before_anything_is_built(tmp_path):
@@ -149,3 +150,15 @@ def test_trainability_and_conventions_hold_only_what_they_change():
                 except (KeyError, TypeError):
                     continue
                 assert base != value, f"{group}={path.stem} restates train.yaml's {key}={value!r}"
+
+
+def test_a_bundle_gives_way_to_a_later_group_but_not_to_a_later_bundle():
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        def lines(*overrides):
+            cfg = hydra_compose("train", list(overrides), return_hydra_config=True)
+            return cfg, dropped_choices(cfg, list(cfg.hydra.overrides.task), dict(cfg.hydra.runtime.choices))
+
+        cfg, refused = lines("experiment=paper_setting2_vis0", "optim_recipe=official_code", "data.dataroot=/x")
+        assert refused == [] and cfg.optim.lr == 1e-3  # the official code's optimiser over the paper's
+        cfg, refused = lines("sweep=input_embeddings_cpu", "experiment=tiny")
+        assert refused == ["experiment=tiny sets trainer.max_steps=4, but sweep=input_embeddings_cpu sets it to 2500 after it"]

@@ -151,6 +151,12 @@ def _train_yaml_values() -> dict:
     return loaded
 
 
+# Bundles of choices and values. Their own values give way to a group option merged after them
+# (optim_recipe=official_code over a paper experiment's optimiser: recorded in recipe_differences);
+# only a later bundle (a sweep over an experiment) makes a bundle half applied.
+BUNDLES = ("experiment", "sweep")
+
+
 def dropped_choices(cfg, overrides: list[str], choices: dict) -> list[str]:
     """One line per value a command-line group choice sets that the composed config does not hold."""
     groups, keys = _parsed(overrides, choices)
@@ -162,7 +168,12 @@ def dropped_choices(cfg, overrides: list[str], choices: dict) -> list[str]:
         for key, value in option_values(group, option).items():
             if _given(key, keys) or final.get(key, value) == value:
                 continue
-            by = _overwriters(key, group, choices) or ["a config merged after it"]
+            by = _overwriters(key, group, choices)
+            if group in BUNDLES:
+                by = [b for b in by if b.split("=", 1)[0] in BUNDLES]
+                if not by:
+                    continue
+            by = by or ["a config merged after it"]
             lines.append(f"{group}={option} sets {key}={show(value)}, but {' and '.join(by)} "
                          f"set{'s' if len(by) == 1 else ''} it to {show(final.get(key))} after it")
     return lines
