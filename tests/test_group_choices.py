@@ -19,6 +19,7 @@ EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
 REFUSED = {
     # conventions=v1 (the CPU tables' conventions) sets the mobilenet's pixel offset 3.5 and stretch resize
     ("cpu_demo_v1", "encoder=efficientnet_b4"): {"encoder.pixel_offset", "encoder.stride16_resize"},
+    ("cpu_demo_v1", "encoder=tf_efficientnet_b4"): {"encoder.pixel_offset", "encoder.stride16_resize"},
     # the nuScenes recipes on SimScenes: their total batch of 8 (by gradient accumulation), vis > 40 %,
     # the drivable task, the smoke test's half-size images
     ("nuscenes_drivable", "data=simscenes"): {"data.tasks", "data.total_batch"},

@@ -251,20 +251,26 @@ def gradient_centroid(enc, hw, cell) -> tuple[float, float]:
     return float((g * u).sum() / g.sum()), float((g * v).sum() / g.sum())
 
 
-# (encoder overrides, cells (row, col)) at the paper's 224 x 480: interior cells, whose receptive
-# field the image borders cut about symmetrically (a cell next to the border is pulled inwards).
-ENCODERS = {"cpu": (["encoder=cpu"], [(14, 30), (14, 36)]), "efficientnet_b4": (["encoder=efficientnet_b4"], [(14, 33)])}
+# (encoder overrides, image size, cells (row, col)): interior cells, whose receptive field the
+# image borders cut about symmetrically (a cell next to the border is pulled inwards). The paper's
+# 224 x 480, except the TF-padded B4, whose shifted receptive field the 224 rows cut unevenly
+# (v 10.8 there): measured where the border is far.
+ENCODERS = {
+    "cpu": (["encoder=cpu"], (224, 480), [(14, 30), (14, 36)]),
+    "efficientnet_b4": (["encoder=efficientnet_b4"], (224, 480), [(14, 33)]),
+    "tf_efficientnet_b4": (["encoder=tf_efficientnet_b4"], (448, 960), [(28, 60)]),
+}
 
 
 @pytest.mark.parametrize("name", sorted(ENCODERS))
 def test_the_ray_goes_through_the_receptive_field_centre_of_its_cell(name):
     from lara.geometry import feature_pixel_centres
 
-    overrides, cells = ENCODERS[name]
+    overrides, hw, cells = ENCODERS[name]
     enc = symmetric_encoder(overrides)
-    pixels = feature_pixel_centres(28, 60, enc.stride, enc.pixel_offset)  # [h, w, (u, v)]: what the rays use
+    pixels = feature_pixel_centres(hw[0] // 8, hw[1] // 8, enc.stride, enc.pixel_offset)  # [h, w, (u, v)]: the rays'
     for cell in cells:
-        centroid = gradient_centroid(enc, (224, 480), cell)
+        centroid = gradient_centroid(enc, hw, cell)
         np.testing.assert_allclose(centroid, pixels[cell].tolist(), atol=1.0, err_msg=f"{name} cell {cell}")
 
 
@@ -296,3 +302,20 @@ def test_the_official_codes_later_recipe_is_a_named_choice_over_the_paper_experi
     assert (code.optim.lr, code.optim.weight_decay) == (1e-3, 1e-5)
     assert (code.scheduler.name, code.scheduler.step_size_epochs, code.scheduler.gamma) == ("step", 20, 0.1)
     assert set(recipe_differences(code, "paper_setting2_vis0")) == {"optim.lr", "optim.weight_decay", "scheduler.name"}
+
+
+def test_the_paper_encoder_is_the_tf_port_and_loads_its_timm_weights_offline(tmp_path):
+    """experiment=paper_*: timm's port of the TF B4 checkpoint the official code loads, with TF
+    "same" padding, read from the file docs/paper_fidelity.md says to save (random weights here)."""
+    import timm
+    from hydra.utils import instantiate
+
+    cfg = compose(["experiment=paper_setting2_vis0", "data.dataroot=/x"])
+    assert (cfg.encoder.name, cfg.encoder.pixel_offset) == ("tf_efficientnet_b4.aa_in1k", 15.0)
+    source = timm.create_model("tf_efficientnet_b4.aa_in1k")
+    torch.save(source.state_dict(), tmp_path / "tf_efficientnet_b4.pth")
+    enc = instantiate(cfg.encoder, checkpoint=str(tmp_path / "tf_efficientnet_b4.pth"))
+    assert torch.equal(enc.backbone.conv_stem.weight, source.conv_stem.weight)
+    assert type(enc.backbone.conv_stem).__name__ == "Conv2dSame"  # TF "same" padding
+    bns = [m for m in enc.backbone.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert all(m.eps == 1e-3 and m.momentum == 0.01 for m in bns)

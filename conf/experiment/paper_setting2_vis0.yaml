@@ -9,7 +9,7 @@
 defaults:
   - override /data: nuscenes
   - override /grid: setting2
-  - override /encoder: efficientnet_b4
+  - override /encoder: tf_efficientnet_b4   # the official code's TF-ported B4 weights and "same" padding
   - override /trainability: paper   # latents N(0, 0.02), non-residual decoder, no azimuth bias
 
 name: paper_setting2_vis0
