@@ -290,3 +290,10 @@ def test_a_few_dozen_steps_on_one_batch_reduce_the_loss():
         optimiser.step()
         losses.append(loss.item())
     assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_an_encoder_name_timm_lacks_is_named_with_the_close_ones():
+    from lara.model.image_encoder import ImageEncoder
+
+    with pytest.raises(ValueError, match=r"encoder.name='efficientnet_b44': timm has no such model \(close: .*efficientnet_b4"):
+        ImageEncoder("efficientnet_b44")

@@ -14,6 +14,7 @@ half a stride-16 cell (8 px) off at the far edge when n8 = 2 n16 (e.g. 224 x 480
 
 from __future__ import annotations
 
+import difflib
 import os
 import socket
 from pathlib import Path
@@ -163,6 +164,9 @@ class ImageEncoder(nn.Module):
             raise ValueError(f"encoder.stride16_resize={stride16_resize!r} is unknown; choose one of {list(STRIDE16_RESIZES)}")
         self.stride16_resize = stride16_resize
         self.pixel_offset = float(pixel_offset)
+        if not timm.is_model(name):
+            close = difflib.get_close_matches(name.split(".")[0], timm.list_models(), n=3)
+            raise ValueError(f"encoder.name={name!r}: timm has no such model" + (f" (close: {', '.join(close)})" if close else ""))
         use_hub = bool(pretrained) and not checkpoint
         if use_hub:
             _require_hub(name)
