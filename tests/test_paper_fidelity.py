@@ -319,3 +319,22 @@ def test_the_paper_encoder_is_the_tf_port_and_loads_its_timm_weights_offline(tmp
     assert type(enc.backbone.conv_stem).__name__ == "Conv2dSame"  # TF "same" padding
     bns = [m for m in enc.backbone.modules() if isinstance(m, torch.nn.BatchNorm2d)]
     assert all(m.eps == 1e-3 and m.momentum == 0.01 for m in bns)
+
+
+@pytest.mark.parametrize("devices, accumulate, sync, expected", [
+    (4, 1, True, (8, 8)),    # the official code: 4 GPUs x 2 with SyncBatchNorm
+    (4, 1, False, (8, 2)),   # DDP without it: each GPU's 2
+    (1, 4, True, (8, 2)),    # one device: accumulation reaches 8 for the gradient, batch norm sees 2
+    (2, 2, True, (8, 4)),
+])
+def test_the_samples_batch_norm_normalises_over(devices, accumulate, sync, expected, caplog):
+    import logging
+    from types import SimpleNamespace
+
+    from lara.training.total_batch import log_total_batch
+
+    trainer = SimpleNamespace(world_size=devices, num_devices=devices, num_nodes=1, accumulate_grad_batches=accumulate)
+    log = logging.getLogger("test_bn")
+    with caplog.at_level("INFO", logger="test_bn"):
+        assert log_total_batch(trainer, 2, sync, log) == expected
+    assert f"batch norm normalises over {expected[1]} samples per forward" in caplog.text and "official code: 8" in caplog.text
