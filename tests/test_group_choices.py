@@ -11,7 +11,8 @@ from lara.config_checks import ConfigError
 from lara.group_choices import check_choices_kept, dropped_choices, merge_order, option_values
 from lara.recipe import recipe_differences
 
-GROUPS = ("conventions", "trainability", "data", "encoder", "query", "input_emb", "grid", "optim_recipe")
+GROUPS = ("conventions", "trainability", "data", "encoder", "query", "input_emb", "grid", "optim_recipe",
+          "trainer", "logger", "launcher")
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
 
 # The combinations that cannot work as written, and why (the rest of the matrix must compose with
@@ -27,6 +28,15 @@ REFUSED = {
     ("paper_setting1_vis40", "data=simscenes"): {"data.min_visibility", "data.total_batch"},
     ("paper_setting2_vis0", "data=simscenes"): {"data.total_batch"},
     ("paper_setting2_vis40", "data=simscenes"): {"data.min_visibility", "data.total_batch"},
+    # the paper's SyncBatchNorm on CPU DDP, which has none (give trainer.sync_batchnorm=false)
+    **{(e, "trainer=ddp_cpu"): {"trainer.sync_batchnorm"}
+       for e in ("nuscenes_drivable", "paper_setting1_vis40", "paper_setting2_vis0", "paper_setting2_vis40")},
+    # trainer=default holds the demo's schedule (3,000 steps): a test-sized experiment on it would
+    # lose its own few steps (trainer=cpu / gpu set only the device and keep them)
+    ("nuscenes_mini_smoke", "trainer=default"): {"trainer.max_epochs", "trainer.max_steps", "trainer.limit_val_batches",
+                                                 "trainer.limit_test_batches", "trainer.log_every_n_steps"},
+    ("tiny", "trainer=default"): {"trainer.max_epochs", "trainer.max_steps", "trainer.log_every_n_steps",
+                                  "trainer.enable_progress_bar"},
     # experiment=tiny is a 20 m x 20 m grid of 32 x 64 images
     ("tiny", "data=nuscenes"): {"data.image_size"},
     ("tiny", "grid=setting1"): {"grid.x_min", "grid.x_max", "grid.y_min", "grid.y_max", "grid.resolution"},
@@ -75,7 +85,7 @@ def test_the_matrix_of_experiments_and_group_choices():
                         refused[(experiment, choice)] = lost
                         for key in lost:  # each line names the key, the choice and the config that overwrote it
                             line = next(line for line in lines if f" {key}=" in line)
-                            assert line.startswith(choice) and ("experiment=" in line or "conventions=" in line)
+                            assert line.startswith(choice) and ("experiment=" in line or "conventions=" in line), line
     assert combos == (1 + len(EXPERIMENTS)) * sum(len(list((CONF / g).glob("*.yaml"))) for g in GROUPS)
     assert refused == REFUSED
     print(f"{combos} combinations, {len(refused)} refused")
@@ -163,3 +173,14 @@ def test_a_bundle_gives_way_to_a_later_group_but_not_to_a_later_bundle():
         assert refused == [] and cfg.optim.lr == 1e-3  # the official code's optimiser over the paper's
         cfg, refused = lines("sweep=input_embeddings_cpu", "experiment=tiny")
         assert refused == ["experiment=tiny sets trainer.max_steps=4, but sweep=input_embeddings_cpu sets it to 2500 after it"]
+
+
+@pytest.mark.parametrize("extra", [["trainer=ddp", "trainer.devices=4"], ["launcher=slurm"], ["trainer=gpu"]],
+                         ids=["ddp", "slurm", "gpu"])
+def test_the_documented_paper_commands_are_kept_whole(extra):
+    """docs/nuscenes.md's commands: the paper's fp32 and synchronised batch norm on GPUs."""
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = hydra_compose("train", ["data=nuscenes", "data.dataroot=/x", "experiment=paper_setting2_vis0", *extra],
+                            return_hydra_config=True)
+    assert dropped_choices(cfg, list(cfg.hydra.overrides.task), dict(cfg.hydra.runtime.choices)) == []
+    assert cfg.trainer.precision == 32 and cfg.trainer.sync_batchnorm is True

@@ -1,8 +1,7 @@
 # Multi-GPU DDP on one node (trainer.devices=N); SLURM: see launcher=slurm.
 defaults:
   - default
-accelerator: gpu
+accelerator: gpu              # precision: default.yaml's null, bf16-mixed on a GPU (an experiment may pin 32)
 devices: -1
 strategy: ddp
 sync_batchnorm: true
-precision: bf16-mixed

@@ -1,5 +1,4 @@
 defaults:
   - default
-accelerator: gpu
+accelerator: gpu              # precision: default.yaml's null, bf16-mixed on a GPU (an experiment may pin 32)
 devices: 1
-precision: bf16-mixed
