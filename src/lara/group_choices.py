@@ -25,10 +25,16 @@ from lara.records import flat_config
 
 
 @lru_cache(maxsize=None)
+def _train_yaml() -> dict:
+    """conf/train.yaml as written (its defaults list included, interpolations unresolved)."""
+    return OmegaConf.to_container(OmegaConf.load(CONF_DIR / "train.yaml"), resolve=False)
+
+
+@lru_cache(maxsize=None)
 def merge_order() -> tuple[str, ...]:
     """The groups of train.yaml's defaults list in the order Hydra merges them ("_self_": train.yaml)."""
     order = []
-    for entry in OmegaConf.load(CONF_DIR / "train.yaml").defaults:
+    for entry in _train_yaml()["defaults"]:
         order.append(entry if isinstance(entry, str) else next(iter(entry)))
     return tuple(order)
 
@@ -89,7 +95,7 @@ def choice_without_command_line(group: str, choices: dict) -> str | None:
     or the one an experiment or sweep merged after it selects (`override /group: option`)."""
     order = merge_order()
     option = None
-    for entry in OmegaConf.load(CONF_DIR / "train.yaml").defaults:
+    for entry in _train_yaml()["defaults"]:
         if not isinstance(entry, str) and group in entry:
             option = entry[group]
     for name in order[order.index(group) + 1:] if group in order else ():
@@ -138,17 +144,15 @@ def _overwriters(key: str, group: str, choices: dict) -> list[str]:
         option = choices.get(name)
         if name != "_self_" and option is not None and key in option_values(name, str(option), inherited=True):
             found.append(f"{name}={option}")
-        if name == "_self_" and key in flat_config(_train_yaml_values()):
+        if name == "_self_" and key in _train_yaml_values():
             found.append("conf/train.yaml")
     return found
 
 
 @lru_cache(maxsize=None)
 def _train_yaml_values() -> dict:
-    loaded = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "train.yaml"), resolve=False)
-    loaded.pop("defaults", None)
-    loaded.pop("hydra", None)
-    return loaded
+    """The keys train.yaml sets itself (without its defaults list and hydra node), flat."""
+    return flat_config({k: v for k, v in _train_yaml().items() if k not in ("defaults", "hydra")})
 
 
 # Bundles of choices and values. Their own values give way to a group option merged after them
