@@ -122,3 +122,20 @@ def test_a_crash_while_writing_leaves_no_file_that_looks_valid(root, monkeypatch
     report = prepare(root, "v1.0-mini", GRID, cache_dir=cache, progress=False)
     assert (report.computed, report.reused) == (0, 1)
     assert np.load(label)["visibility"].shape == GRID.shape
+
+
+def test_a_shared_lara_cache_keeps_two_dataroots_of_one_version_apart(tmp_path, monkeypatch):
+    """A cache prepared from one dataroot is never read for another one of the same version
+    (it once was: the default folder was keyed by version and grid only)."""
+    monkeypatch.setenv("LARA_CACHE", str(tmp_path / "shared"))
+    first, second = make_dataroot(tmp_path / "a" / "nuscenes"), make_dataroot(tmp_path / "b" / "nuscenes")
+    module(first).prepare_cache(progress=False)
+    assert module(first).cache_dir.is_relative_to(tmp_path / "shared" / "v1.0-mini")
+    assert module(second).cache_dir != module(first).cache_dir
+    # The second dataroot has no cache of its own yet: it is built, not borrowed.
+    with pytest.raises(FileNotFoundError, match="no label cache index"):
+        module(second, auto_prepare=False).prepare_data()
+    # Another spelling of the same path (a symlink) finds the same cache.
+    (tmp_path / "link").symlink_to(first)
+    assert module(tmp_path / "link").cache_dir == module(first).cache_dir
+    module(tmp_path / "link", auto_prepare=False).prepare_data()

@@ -5,7 +5,7 @@
 _target_: lara.data.nuscenes.NuScenesDataModule
 dataroot: ???              # folder holding v1.0-trainval/ (or v1.0-mini/), samples/, maps/
 version: v1.0-trainval     # v1.0-trainval | v1.0-mini
-# Label cache folder; null = $LARA_CACHE/<version>/<grid>[-noemergency], or
+# Label cache folder; null = $LARA_CACHE/<version>/<dataroot name>-<hash of its path>/<grid>[-noemergency], or
 # <dataroot>/lara_cache/<version>/<grid>[-noemergency] when LARA_CACHE is unset.
 cache_dir: null
 splits:                    # official split names, or lists of scene names; null = the version's default

@@ -19,6 +19,7 @@ again resumes, reusing the label files that verify.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -64,13 +65,23 @@ def grid_slug(grid: BevGrid) -> str:
     return f"x{grid.x_min:g}_{grid.x_max:g}_y{grid.y_min:g}_{grid.y_max:g}_r{grid.resolution:g}"
 
 
+def dataroot_slug(dataroot) -> str:
+    """`<folder name>-<8 hex of the resolved path>`: one shared LARA_CACHE holds apart the caches of
+    two dataroots of one version (a subset copy, a test's tables), and two spellings of one path
+    (relative, through a symlink) find the same cache."""
+    resolved = Path(dataroot).resolve()
+    return f"{resolved.name}-{hashlib.sha1(str(resolved).encode()).hexdigest()[:8]}"
+
+
 def default_cache_dir(dataroot, version: str, grid: BevGrid, include_emergency: bool, box_raster: str) -> Path:
-    """$LARA_CACHE/<version>/<grid>[-noemergency][-lss], or <dataroot>/lara_cache/... without LARA_CACHE.
+    """$LARA_CACHE/<version>/<dataroot slug>/<grid>[-noemergency][-lss], or
+    <dataroot>/lara_cache/<version>/<grid>... without LARA_CACHE.
 
     Caches of the two box rules live apart (caches from before the rule existed are "centre")."""
-    root = Path(os.environ.get("LARA_CACHE") or Path(dataroot) / "lara_cache")
     suffix = ("" if include_emergency else "-noemergency") + ("" if box_raster == "centre" else f"-{box_raster}")
-    return root / version / (grid_slug(grid) + suffix)
+    shared = os.environ.get("LARA_CACHE")
+    root = Path(shared) / version / dataroot_slug(dataroot) if shared else Path(dataroot) / "lara_cache" / version
+    return root / (grid_slug(grid) + suffix)
 
 
 class CacheMismatch(ValueError):
