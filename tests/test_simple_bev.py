@@ -11,11 +11,11 @@ from lara.model.image_encoder import ImageEncoder
 from lara.model.simple_bev import (
     MIN_DEPTH,
     SimpleBEV,
-    camera_average,
     in_image,
     lift_to_voxels,
     project_to_cameras,
     sample_features,
+    visible_points,
     voxel_centres,
 )
 
@@ -158,7 +158,46 @@ def test_a_voxel_seen_by_two_cameras_gets_the_mean_of_the_two_samples():
     samples = sample_features(features, uv, stride=8)  # [1, 2, 3, 4]
     lifted = lift_to_voxels(features, intrinsics, cam_to_ego, points, (h, w), stride=8)
     torch.testing.assert_close(lifted[0, :, 0], samples[0, :, :, 0].mean(0))
-    torch.testing.assert_close(camera_average(samples, in_image(uv, depth, (h, w))), lifted)
+    torch.testing.assert_close(dense_camera_average(samples, in_image(uv, depth, (h, w))), lifted)
+
+
+def dense_camera_average(samples, valid):
+    """The reference: every point sampled in every camera, masked, averaged. samples [B, C, f, P]."""
+    total = torch.where(valid.unsqueeze(2), samples, torch.zeros(())).sum(1)
+    return total / valid.sum(1, keepdim=True).clamp(min=1)
+
+
+def test_sampling_only_the_seen_voxels_gives_the_dense_lift_and_its_gradients():
+    """lift_to_voxels samples each camera at the voxels it sees: the same values and feature
+    gradients as sampling every voxel in every camera and masking (the plain way, 4x the work)."""
+    torch.manual_seed(0)
+    h, w = 48, 96
+    k = pinhole(h, w, focal=w / 2.0)
+    yaws = [55.0, 0.0, -55.0, 110.0, 180.0, -110.0]
+    intrinsics = k.expand(2, 6, 3, 3).clone()
+    cam_to_ego = torch.stack([pose(y) for y in yaws]).expand(2, 6, 4, 4).clone()
+    cam_to_ego[1, :, :3, 3] += torch.tensor([0.5, -0.3, 0.2])  # the second sample's rig is moved
+    centres = voxel_centres(BevGrid(-20.0, 20.0, -20.0, 20.0, 1.0), (-2.0, 4.0), 4)  # [40, 40, 4, 3]
+    features = torch.randn(2, 6, 3, h // 8, w // 8, requires_grad=True)
+    lifted = lift_to_voxels(features, intrinsics, cam_to_ego, centres, (h, w), stride=8, offset=3.5)
+    uv, depth = project_to_cameras(centres.reshape(-1, 3), intrinsics, cam_to_ego)
+    valid = in_image(uv, depth, (h, w))
+    assert 0.1 < valid.float().mean() < 0.5  # the case at hand: each camera sees a part of the voxels
+    dense = dense_camera_average(sample_features(features, uv, stride=8, offset=3.5), valid).reshape(lifted.shape)
+    torch.testing.assert_close(lifted, dense, rtol=0, atol=1e-6)
+    weights = torch.randn_like(dense)
+    (grad_sparse,) = torch.autograd.grad((lifted * weights).sum(), features)
+    (grad_dense,) = torch.autograd.grad((dense * weights).sum(), features)
+    torch.testing.assert_close(grad_sparse, grad_dense, rtol=0, atol=1e-5)
+
+
+def test_visible_points_lists_each_cameras_points_in_order_and_pads_them():
+    valid = torch.tensor([[[True, False, True, True], [False, False, False, False], [False, True, False, False]]])
+    index, keep = visible_points(valid)
+    assert index.shape == keep.shape == (1, 3, 3)  # padded to the most points one camera sees
+    assert index[0, 0].tolist() == [0, 2, 3] and keep[0, 0].all()
+    assert not keep[0, 1].any()
+    assert index[0, 2, 0] == 1 and keep[0, 2].tolist() == [True, False, False]
 
 
 # ----------------------------------------------------------------------------- model

@@ -15,7 +15,7 @@ Frames follow DESIGN.md: the voxel grid lives in the ego frame (x forward, y lef
 BevGrid cells; the official code builds it in the frame of a reference camera (its X right, Y down,
 Z forward, official code: utils/vox.py, train_nuscenes.py), which is why its height axis is "Y".
 
-The voxel functions (voxel_centres, project_to_cameras, in_image, sample_features,
+The voxel functions (voxel_centres, project_to_cameras, in_image, sample_features, visible_points,
 camera_average, lift_to_voxels) are module-level so tests can check the geometry directly.
 """
 
@@ -123,23 +123,49 @@ def sample_features(features: torch.Tensor, uv: torch.Tensor, stride: int, offse
     return out.reshape(b, c, f, -1)
 
 
-def camera_average(samples: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """Mean over the cameras that see each voxel, zero where none does.
+def visible_points(valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The points each camera sees, as indices padded to a common length.
 
-    samples [B, C, f, P], valid [B, C, P] bool -> [B, f, P]. (The official code masks by
-    |feature| > 0 per channel, utils/basic.reduce_masked_mean; the same where features are non-zero.)
+    valid [B, C, P] bool -> index [B, C, N] (long), keep [B, C, N] (bool), N = the most points any
+    one camera sees: index[b, c, :n] are the n points camera c of sample b sees, in increasing
+    order, and keep marks them; the padding repeats point indices with keep False.
     """
-    total = torch.where(valid.unsqueeze(2), samples, torch.zeros((), dtype=samples.dtype, device=samples.device)).sum(1)
-    count = valid.sum(1, keepdim=True).clamp(min=1).to(samples.dtype)  # [B, 1, P]
-    return total / count
+    n = int(valid.sum(-1).max()) if valid.numel() else 0
+    # A stable sort of "not seen" puts each row's seen points first, in their original order.
+    index = torch.sort((~valid).to(torch.uint8), dim=-1, stable=True).indices[..., :n]  # [B, C, N]
+    return index, valid.gather(-1, index)
+
+
+def camera_average(samples: torch.Tensor, index: torch.Tensor, keep: torch.Tensor, num_points: int) -> torch.Tensor:
+    """Mean over the cameras that see each point, zero where none does.
+
+    samples [B, C, f, N] at the points `index` [B, C, N] (visible_points), keep [B, C, N] ->
+    [B, f, num_points]. (The official code masks by |feature| > 0 per channel,
+    utils/basic.reduce_masked_mean; the same where features are non-zero.)
+    """
+    b, c, f, n = samples.shape
+    kept = samples * keep.unsqueeze(2).to(samples.dtype)  # padding adds zeros
+    total = samples.new_zeros(b, f, num_points).scatter_add_(
+        2, index.reshape(b, 1, c * n).expand(b, f, c * n), kept.transpose(1, 2).reshape(b, f, c * n))
+    count = samples.new_zeros(b, 1, num_points).scatter_add_(
+        2, index.reshape(b, 1, c * n), keep.reshape(b, 1, c * n).to(samples.dtype)).clamp(min=1)
+    return total / count  # [B, f, P]
 
 
 def lift_to_voxels(features, intrinsics, cam_to_ego, centres, image_hw, stride: int, offset: float = 0.0):
-    """Image features -> voxel features: features [B, C, f, h, w], centres [..., 3] ego metres -> [B, f, ...]."""
+    """Image features -> voxel features: features [B, C, f, h, w], centres [..., 3] ego metres -> [B, f, ...].
+
+    Each camera samples only the voxels it sees: on a 6-camera rig a camera sees about a quarter of
+    them, and sampling every voxel in every camera, then masking, was nearly half of a CPU-twin
+    train step (grid_sample forward and backward and the mask: 1.9 of 4.1 s, torch.profiler, batch
+    4 x 6 x 56 x 120, 100 x 100 x 8 voxels, one thread). The samples and their mean are the same.
+    """
     points = centres.reshape(-1, 3)
     uv, depth = project_to_cameras(points, intrinsics, cam_to_ego)  # [B, C, P, 2], [B, C, P]
-    valid = in_image(uv, depth, image_hw)
-    voxels = camera_average(sample_features(features, uv, stride, offset), valid)  # [B, f, P]
+    index, keep = visible_points(in_image(uv, depth, image_hw))  # [B, C, N]
+    uv_seen = uv.gather(2, index.unsqueeze(-1).expand(*index.shape, 2))  # [B, C, N, 2]
+    samples = sample_features(features, uv_seen, stride, offset)  # [B, C, f, N]
+    voxels = camera_average(samples, index, keep, points.shape[0])  # [B, f, P]
     return voxels.reshape(*voxels.shape[:2], *centres.shape[:-1])
 
 
