@@ -7,6 +7,9 @@
 _target_: lara.model.simple_bev.SimpleBEV
 z_bounds: [-4.5, 5.5]      # voxel heights, ego z up (official code: y in [-4, 6] in CAM_FRONT's frame, 1.51 m up)
 z_cells: 8                 # voxel layers (official code: Y = 8)
-feature_channels: 32       # image features after the 1 x 1 conv (official code: latent_dim 128)
-bev_channels: 64           # the compressor's output, the decoder's input (official code: 128)
+# The two widths set the CPU twin's cost (its voxel features are feature_channels x z_cells per cell):
+# 8 and 32 give a train step about the CPU LaRa's; 32 and 64 cost about 3x it, 16 and 32 1.4x
+# (python benchmarks/bench_model.py --model simple_bev --skip-paper-step model.feature_channels=...).
+feature_channels: 8        # image features after the 1 x 1 conv (official code: latent_dim 128)
+bev_channels: 32           # the compressor's output, the decoder's input (official code: 128)
 decoder_width: 16          # ResNet-18 stage width of the BEV decoder (official code: 64)
