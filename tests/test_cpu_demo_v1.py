@@ -17,6 +17,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from helpers import compose, flatten
+from lara.records import IMPLICIT_VALUES
 
 INPUT_EMBEDDINGS_CPU_FIRST_POINT = {
     'azimuth_bias.fade_steps': 0,
@@ -167,7 +168,7 @@ def flat_config(overrides) -> dict:
 @pytest.mark.parametrize("sweep", sorted(FIRST_POINTS))
 def test_measured_sweep_resolves_as_when_measured(sweep):
     point, differences = FIRST_POINTS[sweep]
-    expected = {**INPUT_EMBEDDINGS_CPU_FIRST_POINT, **differences}
+    expected = {**IMPLICIT_VALUES, **INPUT_EMBEDDINGS_CPU_FIRST_POINT, **differences}  # IMPLICIT_VALUES: keys added since
     got = flat_config([f"sweep={sweep}", *point])
     # An option added since, null (off) now, is the config that was measured (as record.config_changes).
     changed = {k: (expected.get(k, "(unset)"), got.get(k, "(unset)"))

@@ -17,7 +17,7 @@ from omegaconf import OmegaConf
 from helpers import compose
 from lara.geometry import BevGrid
 from lara.model.azimuth_prior import AzimuthPrior
-from lara.training.build import build_datamodule, build_logger, build_model, build_module, trainer_kwargs
+from lara.training.build import build_datamodule, build_logger, build_model, build_module, build_trainer
 from lara.training.callbacks import AzimuthPriorFade, logging_callbacks
 
 PAPER = ["experiment=paper_setting2_vis0", "data.dataroot=/nonexistent", "encoder.pretrained=false"]
@@ -234,6 +234,22 @@ def test_an_extra_callback_from_the_command_line():
 # ----------------------------------------------------------------------------- conf/debug
 
 
+class CountingTrainer(L.Trainer):
+    """A Trainer subclass a user names in trainer._target_."""
+
+
+def test_the_trainer_is_built_from_its_target_and_a_non_trainer_is_refused_by_name():
+    cfg = compose(["trainer.max_steps=7", f"trainer._target_={__name__}.CountingTrainer"])
+    callback = EarlyStopping(monitor="val/iou", mode="max")
+    trainer = build_trainer(cfg, logger=False, callbacks=[callback])
+    assert type(trainer) is CountingTrainer and trainer.max_steps == 7
+    assert any(c is callback for c in trainer.callbacks)  # the run's own objects, not copies
+    with pytest.raises(TypeError, match=r"trainer._target_='torch.nn.Linear' must name lightning.Trainer"):
+        build_trainer(compose(["trainer._target_=torch.nn.Linear"]), logger=False)
+    with pytest.raises(ValueError, match=r"trainer._target_='no.such.Trainer' cannot be imported"):
+        build_trainer(compose(["trainer._target_=no.such.Trainer"]), logger=False)
+
+
 @pytest.mark.parametrize("debug, key, value", [
     ("fast_dev_run", "fast_dev_run", True), ("overfit", "overfit_batches", 1),
     ("limit", "limit_train_batches", 20), ("profiler", "profiler", "simple"),
@@ -241,7 +257,7 @@ def test_an_extra_callback_from_the_command_line():
 def test_debug_configs_compose_into_a_trainer(debug, key, value):
     cfg = compose([f"debug={debug}"])
     assert cfg.trainer[key] == value and cfg.data.cache_dir is None
-    trainer = L.Trainer(**trainer_kwargs(cfg), logger=False, enable_checkpointing=False)
+    trainer = build_trainer(cfg, logger=False, enable_checkpointing=False)
     if debug == "fast_dev_run":
         assert trainer.fast_dev_run and cfg.logger._target_ is None
     if debug == "overfit":

@@ -124,3 +124,12 @@ def test_evals_record_of_a_baseline_checkpoint_names_its_model_not_lara_s_keys()
     assert not set(part) & set(lara_nodes())
     lara = OmegaConf.to_container(_compose([]), resolve=False)
     assert "latents" in _model_part(lara) and "model" not in _model_part(lara)
+
+
+def test_a_record_made_before_the_trainer_had_a_target_is_the_same_config():
+    config = result_config(_compose([]))
+    assert config["trainer._target_"] == "lightning.Trainer"
+    before = {k: v for k, v in config.items() if k != "trainer._target_"}
+    assert config_changes(before, config) == [] and config_changes(config, before) == []
+    assert config_changes(before, {**config, "trainer._target_": "my.Trainer"}) == [
+        "trainer._target_: 'lightning.Trainer' -> 'my.Trainer'"]

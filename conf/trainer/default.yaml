@@ -1,4 +1,7 @@
-# Picks the device: a GPU when there is one (bf16), else the CPU.
+# Picks the device: a GPU when there is one (bf16), else the CPU. Built by Hydra's instantiate
+# (lara.training.build.build_trainer): every key here is a lightning.Trainer argument, and
+# trainer._target_ may name a subclass of it.
+_target_: lightning.Trainer
 accelerator: auto
 devices: 1
 strategy: auto

@@ -43,6 +43,8 @@ RESULT_NEUTRAL_KEYS = (
     "data.cache_dir", "data.dataroot", "data.render_processes", "data.num_workers",
     "resume_finished", "existing_run", "max_minutes", "callbacks.image_every_n_val", "memory_limit_gib",
 )
+# The value a key had before the config held it: a record without it compares equal to that value.
+IMPLICIT_VALUES = {"trainer._target_": "lightning.Trainer"}
 HPARAM_KEYS = (
     "latents.N", "latents.M", "latents.L", "seed", "azimuth_bias.kappa", "latents.init_std",
     "decoder.residual", "data.min_visibility",
@@ -115,8 +117,10 @@ def config_changes(recorded: dict, current: dict) -> list[str]:
     Result-neutral keys are ignored on both sides, so a record made when the neutral list was
     shorter still compares equal. A key missing on one side and null on the other is no change:
     options added since are null when off (e.g. latents.logit_scale), so a finished sweep point
-    recorded before they existed is still the same config.
+    recorded before they existed is still the same config, and so is one missing a key of
+    IMPLICIT_VALUES that holds its implicit value.
     """
+    recorded, current = ({**IMPLICIT_VALUES, **c} for c in (recorded, current))
     changes = []
     # LaRa's model.<argument>s only interpolate user-facing keys, compared themselves (model_settings);
     # configs written with them (a checkpoint's) compare equal to those without. A baseline's are compared.

@@ -11,7 +11,7 @@ from omegaconf import DictConfig, OmegaConf
 from lara.config_checks import ConfigError
 from lara.eval_checks import check_eval_overrides, checkpoint_identity
 from lara.evaluation.rig_changes import PerturbedRig, kept_camera_indices
-from lara.training.build import build_datamodule, build_module, trainer_kwargs
+from lara.training.build import build_datamodule, build_module, build_trainer
 from lara.training.callbacks import BevExampleImages
 from lara.training.checkpoints import load_checkpoint
 from lara.hydra_context import hydra_context
@@ -100,10 +100,9 @@ def evaluate_checkpoint(
         kept = kept_camera_indices(cameras, drop, noise)  # bad arguments fail before any rendering
         dm.wrap_datasets(lambda ds: PerturbedRig(ds, cameras, drop=drop, noise_deg=noise, seed=noise_seed))
         module.model.accept_num_cameras(len(kept))
-    kwargs = trainer_kwargs(run_cfg)
-    if quiet:
-        kwargs.update(enable_progress_bar=False, enable_model_summary=False)
-    trainer = L.Trainer(**kwargs, logger=False, callbacks=list(callbacks), default_root_dir=None if output_dir is None else str(output_dir))
+    quiet_kwargs = {"enable_progress_bar": False, "enable_model_summary": False} if quiet else {}
+    trainer = build_trainer(run_cfg, **quiet_kwargs, logger=False, callbacks=list(callbacks),
+                            default_root_dir=None if output_dir is None else str(output_dir))
     if split == "test":
         trainer.test(module, datamodule=dm, verbose=False)
         return module.last_test

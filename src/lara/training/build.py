@@ -7,6 +7,7 @@ import logging
 import re
 from pathlib import Path
 
+import lightning as L
 import torch
 from hydra.utils import get_class, instantiate
 from lightning.pytorch.loggers import WandbLogger
@@ -212,17 +213,30 @@ def wandb_run_id(output_dir: Path) -> dict:
     return {"id": run_id}
 
 
-def trainer_kwargs(cfg: DictConfig) -> dict:
+# What a trainer node without a `_target_` builds (configs and records saved before it had one).
+TRAINER_TARGET = "lightning.Trainer"
+
+
+def build_trainer(cfg: DictConfig, **runtime) -> L.Trainer:
+    """The Trainer of `cfg.trainer` (conf/trainer/), built by Hydra's instantiate with the arguments
+    that only exist at run time (logger, callbacks, default_root_dir, max_time, ...) in `runtime`.
+
+    `trainer._target_` may name a subclass of lightning.Trainer; anything else is refused by name.
+    """
     t = OmegaConf.to_container(cfg.trainer, resolve=True)
+    t.setdefault("_target_", TRAINER_TARGET)
     if t.get("precision") is None:
         t["precision"] = "bf16-mixed" if torch.cuda.is_available() and t["accelerator"] in ("auto", "gpu", "cuda") else 32
     if t["accelerator"] in ("gpu", "cuda") and not torch.cuda.is_available():
         raise RuntimeError(
             f"trainer.accelerator={t['accelerator']} but no GPU is visible; use trainer=cpu or trainer=default"
         )
-    for key in ("limit_train_batches", "limit_val_batches", "limit_test_batches", "val_check_interval"):
-        if t.get(key) is None:
-            t.pop(key, None)
     if cfg.data.get("total_batch") is not None:  # data.total_batch, reached by accumulation
         t["accumulate_grad_batches"] = accumulate_grad_batches(cfg)
-    return t
+    try:
+        cls = get_class(t["_target_"])
+    except Exception as err:  # noqa: BLE001 - Hydra raises ImportError or ValueError
+        raise ValueError(f"trainer._target_={t['_target_']!r} cannot be imported: {err}") from None
+    if not (isinstance(cls, type) and issubclass(cls, L.Trainer)):
+        raise TypeError(f"trainer._target_={t['_target_']!r} must name lightning.Trainer or a subclass of it")
+    return instantiate(t, **runtime)

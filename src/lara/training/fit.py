@@ -13,7 +13,7 @@ from lightning.pytorch.utilities.exceptions import SIGTERMException
 from omegaconf import DictConfig, OmegaConf
 
 from lara.data.datamodule import BevDataModule
-from lara.training.build import build_datamodule, build_logger, build_module, trainer_kwargs
+from lara.training.build import build_datamodule, build_logger, build_module, build_trainer
 from lara.training.callbacks import logging_callbacks
 from lara.training.checkpoints import (SIGTERM_EXIT, CheckpointOnSigterm, KeepCsvRows, OnWrite, ResumeState,
                                        checkpoint_callbacks, csv_rows)
@@ -53,10 +53,8 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm:
     if ckpt_path is not None:  # read before the CSV logger starts (it deletes the file)
         callbacks.append(KeepCsvRows(csv_rows(output_dir / "metrics.csv")))
     logger = build_logger(cfg, output_dir, choices)
-    kwargs = trainer_kwargs(cfg)
-    if cfg.max_minutes:
-        kwargs["max_time"] = {"minutes": float(cfg.max_minutes)}
-    trainer = L.Trainer(**kwargs, logger=logger, callbacks=callbacks, default_root_dir=str(output_dir))
+    budget = {"max_time": {"minutes": float(cfg.max_minutes)}} if cfg.max_minutes else {}
+    trainer = build_trainer(cfg, **budget, logger=logger, callbacks=callbacks, default_root_dir=str(output_dir))
     record.total_batch, record.batchnorm_samples = log_total_batch(trainer, dm.batch_size, bool(cfg.trainer.get("sync_batchnorm")), log)
 
     fit_start = time.time()
