@@ -10,13 +10,15 @@ from omegaconf import OmegaConf
 
 from helpers import CONF
 from lara.embeddings.input import (
+    INPUT_EMBEDDINGS,
     CameraIndexEmbedding,
     CompositeEmbedding,
+    InputEmbedding,
     FourierEmbedding,
     PetrEmbedding,
     RayEmbedding,
 )
-from lara.embeddings.query import CoordsRadialQuery, FourierQuery, LearnedQuery
+from lara.embeddings.query import CoordsRadialQuery, FourierQuery, LearnedQuery, QueryEmbedding
 from lara.geometry import camera_rotation, rigid_transform
 
 
@@ -47,9 +49,40 @@ def test_each_input_embedding_config_gives_its_shape(name, channels):
     emb = instantiate(OmegaConf.load(CONF / "input_emb" / f"{name}.yaml"), num_cameras=6)
     intrinsics, cam_to_ego = rig(6, batch=2)
     raw = emb(intrinsics, cam_to_ego, feat_hw=(7, 15), stride=8)
-    assert emb.out_dim == channels
+    assert isinstance(emb, InputEmbedding) and emb.out_dim == channels
     assert raw.shape == (2, 6, 7, 15, channels)
     assert torch.isfinite(raw).all()
+
+
+def test_the_composite_part_names_are_the_input_emb_options_that_build_them_alone():
+    """One name per embedding: a composite's `parts` name the group's own options."""
+    single = {}
+    for path in sorted((CONF / "input_emb").glob("*.yaml")):
+        target = OmegaConf.load(path)._target_
+        if target != "lara.embeddings.input.CompositeEmbedding":
+            single[path.stem] = target
+    assert single == {name: f"{cls.__module__}.{cls.__name__}" for name, cls in INPUT_EMBEDDINGS.items()}
+    for path in (CONF / "input_emb").glob("*.yaml"):
+        cfg = OmegaConf.load(path)
+        assert set(cfg.get("parts", [])) <= set(single), path.name
+
+
+def test_a_target_that_is_not_an_embedding_is_refused_naming_the_group():
+    from helpers import compose
+    from lara.geometry import BevGrid
+    from lara.training.build import build_model
+
+    def build(overrides):
+        cfg = compose(overrides)
+        return build_model(cfg, num_cameras=6, grid=BevGrid.from_config(cfg.grid), num_outputs=1,
+                           image_size=tuple(cfg.data.image_size))
+
+    with pytest.raises(TypeError, match=r"input_emb._target_='torch.nn.Identity' built a Identity, not a "
+                                        r"lara.embeddings.input.InputEmbedding"):
+        build(["input_emb._target_=torch.nn.Identity"])
+    with pytest.raises(TypeError, match=r"query._target_='torch.nn.Identity' built a Identity, not a "
+                                        r"lara.embeddings.query.QueryEmbedding"):
+        build(["query=coords", "query._target_=torch.nn.Identity"])
 
 
 def test_composite_is_the_concatenation_of_its_parts():

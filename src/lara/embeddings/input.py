@@ -1,6 +1,6 @@
 """Input (camera-side) geometric embeddings: raw per-token features before MLP_ray.
 
-Every embedding has one signature so they can be swapped from the command line:
+Every embedding is an InputEmbedding, with one signature, so they can be swapped from the command line:
 
     emb = SomeEmbedding(num_cameras=C, **options)
     raw = emb(intrinsics [B, C, 3, 3], cam_to_ego [B, C, 4, 4], feat_hw=(h, w), stride=8, offset=0.0)
@@ -47,16 +47,33 @@ def fourier_features(p: torch.Tensor, num_bands: int, max_freq: float) -> torch.
     return torch.cat([p[..., None], angles.sin(), angles.cos()], dim=-1)
 
 
-class RayEmbedding(nn.Module):
-    """The paper's ray embedding t_k (+) d_k(x): camera centre and unit direction in ego (6 ch)."""
+class InputEmbedding(nn.Module):
+    """The interface of every input embedding (the module docstring's signature).
 
-    out_dim = 6
+    A subclass sets `out_dim` (channels per feature cell) and implements `embed`, which gets
+    checked geometry; `num_cameras` is the rig's camera count, which only an embedding with
+    per-camera parameters (cam_idx) needs.
+    """
+
+    out_dim: int
 
     def __init__(self, num_cameras: int | None = None):
         super().__init__()
 
-    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0):
+    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0) -> torch.Tensor:
         check_geometry(intrinsics, cam_to_ego)
+        return self.embed(intrinsics, cam_to_ego, tuple(feat_hw), stride, offset)  # [B, C, h, w, out_dim]
+
+    def embed(self, intrinsics, cam_to_ego, feat_hw: tuple[int, int], stride: int, offset: float) -> torch.Tensor:
+        raise NotImplementedError(f"{type(self).__name__} must implement embed()")
+
+
+class RayEmbedding(InputEmbedding):
+    """The paper's ray embedding t_k (+) d_k(x): camera centre and unit direction in ego (6 ch)."""
+
+    out_dim = 6
+
+    def embed(self, intrinsics, cam_to_ego, feat_hw, stride, offset):
         h, w = feat_hw
         dirs = ray_directions(intrinsics, cam_to_ego, h, w, stride, offset)  # [B, C, h, w, 3]
         origins = camera_origins(cam_to_ego)[:, :, None, None, :].expand_as(dirs)
@@ -72,14 +89,14 @@ class PluckerEmbedding(RayEmbedding):
 
     out_dim = 9
 
-    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0):
-        rays = super().forward(intrinsics, cam_to_ego, feat_hw, stride, offset)  # [B, C, h, w, 6]
+    def embed(self, intrinsics, cam_to_ego, feat_hw, stride, offset):
+        rays = super().embed(intrinsics, cam_to_ego, feat_hw, stride, offset)  # [B, C, h, w, 6]
         origins, dirs = rays[..., :3], rays[..., 3:]
         moment = torch.linalg.cross(origins, dirs, dim=-1)
         return torch.cat([rays, moment], dim=-1)
 
 
-class CameraIndexEmbedding(nn.Module):
+class CameraIndexEmbedding(InputEmbedding):
     """One learned scalar per camera, broadcast over its feature cells (1 ch).
 
     Initialised N(0, init_std): std 1 as the official code (torch.randn); 0.02 re-runs tables
@@ -89,14 +106,13 @@ class CameraIndexEmbedding(nn.Module):
     out_dim = 1
 
     def __init__(self, num_cameras: int, init_std: float = 1.0):
-        super().__init__()
+        super().__init__(num_cameras)
         if num_cameras is None or num_cameras < 1:
             raise ValueError(f"cam_idx embedding needs num_cameras >= 1, got {num_cameras}")
         self.num_cameras = num_cameras
         self.values = nn.Parameter(torch.randn(num_cameras) * float(init_std))
 
-    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0):
-        check_geometry(intrinsics, cam_to_ego)
+    def embed(self, intrinsics, cam_to_ego, feat_hw, stride, offset):
         b, c = intrinsics.shape[:2]
         if c != self.num_cameras:
             raise CameraCountError(
@@ -107,7 +123,7 @@ class CameraIndexEmbedding(nn.Module):
         return self.values.view(1, c, 1, 1, 1).expand(b, c, h, w, 1)
 
 
-class FourierEmbedding(nn.Module):
+class FourierEmbedding(InputEmbedding):
     """Fourier features of per-camera feature-cell coordinates in [-1, 1] (2 * (1 + 2K) ch).
 
     K = num_bands frequencies linearly spaced from 1 to max_freq, by default each axis's
@@ -115,13 +131,12 @@ class FourierEmbedding(nn.Module):
     """
 
     def __init__(self, num_cameras: int | None = None, num_bands: int = 25, max_freq: float | None = None):
-        super().__init__()
+        super().__init__(num_cameras)
         self.num_bands = num_bands
         self.max_freq = max_freq
         self.out_dim = 2 * (1 + 2 * num_bands)
 
-    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0):
-        check_geometry(intrinsics, cam_to_ego)
+    def embed(self, intrinsics, cam_to_ego, feat_hw, stride, offset):
         b, c = intrinsics.shape[:2]
         h, w = feat_hw
         kw = dict(device=intrinsics.device, dtype=intrinsics.dtype)
@@ -137,7 +152,7 @@ class FourierEmbedding(nn.Module):
         return feats.expand(b, c, h, w, self.out_dim)
 
 
-class PetrEmbedding(nn.Module):
+class PetrEmbedding(InputEmbedding):
     """PETR-style 3-D positions: points o + t d along each unit ray at D fixed distances t.
 
     Each point is mapped to [-1, 1] by `position_range` = (x_min, x_max, y_min, y_max, z_min,
@@ -152,7 +167,7 @@ class PetrEmbedding(nn.Module):
         depth_max: float = 60.0,
         position_range: Sequence[float] = (-60.0, 60.0, -60.0, 60.0, -10.0, 10.0),
     ):
-        super().__init__()
+        super().__init__(num_cameras)
         if len(position_range) != 6:
             raise ValueError(f"petr position_range needs 6 values (x_min, x_max, ..., z_max), got {list(position_range)}")
         self.out_dim = 3 * num_depths
@@ -162,8 +177,7 @@ class PetrEmbedding(nn.Module):
         self.register_buffer("lo", lo, persistent=False)
         self.register_buffer("hi", hi, persistent=False)
 
-    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0):
-        check_geometry(intrinsics, cam_to_ego)
+    def embed(self, intrinsics, cam_to_ego, feat_hw, stride, offset):
         h, w = feat_hw
         dirs = ray_directions(intrinsics, cam_to_ego, h, w, stride, offset)  # [B, C, h, w, 3]
         origins = camera_origins(cam_to_ego)[:, :, None, None, None, :]  # [B, C, 1, 1, 1, 3]
@@ -172,7 +186,9 @@ class PetrEmbedding(nn.Module):
         return points.flatten(-2)
 
 
-INPUT_EMBEDDINGS: dict[str, type[nn.Module]] = {
+# The parts a CompositeEmbedding names: each key is also the conf/input_emb/ option that builds
+# that class alone (tests/test_embeddings.py checks both ways).
+INPUT_EMBEDDINGS: dict[str, type[InputEmbedding]] = {
     "rays": RayEmbedding,
     "plucker": PluckerEmbedding,
     "cam_idx": CameraIndexEmbedding,
@@ -181,7 +197,7 @@ INPUT_EMBEDDINGS: dict[str, type[nn.Module]] = {
 }
 
 
-class CompositeEmbedding(nn.Module):
+class CompositeEmbedding(InputEmbedding):
     """Concatenation of several embeddings along channels, e.g. parts=["rays", "cam_idx", "fourier"].
 
     options: {name: {kwargs}} passed to that part's constructor.
@@ -193,7 +209,7 @@ class CompositeEmbedding(nn.Module):
         num_cameras: int | None = None,
         options: Mapping[str, Mapping] | None = None,
     ):
-        super().__init__()
+        super().__init__(num_cameras)
         parts = list(parts)
         options = dict(options or {})
         if not parts:
@@ -207,5 +223,5 @@ class CompositeEmbedding(nn.Module):
         )
         self.out_dim = sum(p.out_dim for p in self.parts)
 
-    def forward(self, intrinsics, cam_to_ego, feat_hw, stride: int = 8, offset: float = 0.0):
-        return torch.cat([p(intrinsics, cam_to_ego, feat_hw, stride, offset) for p in self.parts], dim=-1)
+    def embed(self, intrinsics, cam_to_ego, feat_hw, stride, offset):
+        return torch.cat([p.embed(intrinsics, cam_to_ego, feat_hw, stride, offset) for p in self.parts], dim=-1)

@@ -26,13 +26,24 @@ def normalised_coords(grid_shape) -> torch.Tensor:
     return torch.stack([gx, gy], dim=-1)
 
 
-class _FixedQuery(nn.Module):
+class QueryEmbedding(nn.Module):
+    """The interface of every BEV query embedding: built for a query grid of `grid_shape` (X, Y),
+    q() -> [X * Y, out_dim] (the module docstring's layout)."""
+
+    def __init__(self, grid_shape, out_dim: int):
+        super().__init__()
+        self.grid_shape = check_grid_shape(grid_shape)
+        self.out_dim = int(out_dim)
+
+    def forward(self) -> torch.Tensor:
+        raise NotImplementedError(f"{type(self).__name__} must implement forward()")
+
+
+class _FixedQuery(QueryEmbedding):
     """A query that is a constant table, kept as a buffer (moves with .to(), not saved)."""
 
     def __init__(self, grid_shape, table: torch.Tensor):
-        super().__init__()
-        self.grid_shape = check_grid_shape(grid_shape)
-        self.out_dim = table.shape[-1]
+        super().__init__(grid_shape, table.shape[-1])
         self.register_buffer("table", table.reshape(-1, self.out_dim), persistent=False)
 
     def forward(self) -> torch.Tensor:
@@ -72,16 +83,14 @@ class FourierQuery(_FixedQuery):
         super().__init__(grid_shape, torch.cat(parts, dim=-1))
 
 
-class LearnedQuery(nn.Module):
+class LearnedQuery(QueryEmbedding):
     """X * Y x dim free parameters (dim = 32 in the paper's supplementary).
 
     Initialised N(0, init_std): std 1 as the official code (torch.randn).
     """
 
     def __init__(self, grid_shape, dim: int = 32, init_std: float = 1.0):
-        super().__init__()
-        self.grid_shape = check_grid_shape(grid_shape)
-        self.out_dim = dim
+        super().__init__(grid_shape, dim)
         self.table = nn.Parameter(torch.randn(self.grid_shape[0] * self.grid_shape[1], dim) * init_std)
 
     def forward(self) -> torch.Tensor:

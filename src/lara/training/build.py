@@ -15,6 +15,8 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from lara.config_checks import user_key
 from lara.data.datamodule import BevDataModule
+from lara.embeddings.input import InputEmbedding
+from lara.embeddings.query import QueryEmbedding
 from lara.geometry import BevGrid
 from lara.model.lara import query_grid_shape
 from lara.model_keys import EMBEDDING_GROUPS, LARA_TARGET, model_target, without_lara_keys
@@ -61,6 +63,12 @@ def build_model(cfg: DictConfig, *, num_cameras: int, grid: BevGrid, num_outputs
             parts["input_embedding"] = instantiate(cfg.input_emb, num_cameras=num_cameras)
             parts["query_embedding"] = instantiate(
                 cfg.query, grid_shape=query_grid_shape(grid.shape, int(cfg.model.query_downsample)))
+            for group, key, base in (("input_emb", "input_embedding", InputEmbedding),
+                                     ("query", "query_embedding", QueryEmbedding)):
+                if not isinstance(parts[key], base):
+                    raise TypeError(f"{group}._target_={cfg[group].get('_target_')!r} built a "
+                                    f"{type(parts[key]).__name__}, not a {base.__module__}.{base.__name__} "
+                                    f"(what {EMBEDDING_GROUPS[group]} must be)")
         model = instantiate(cfg.model, _partial_=True)
         return model(**parts, grid=grid, num_outputs=num_outputs, num_cameras=num_cameras, image_size=tuple(image_size))
     except ValueError as e:
