@@ -10,7 +10,7 @@ import lightning as L
 import pytest
 import torch
 from hydra.utils import instantiate
-from lightning.pytorch.callbacks import EarlyStopping, LearningRateMonitor
+from lightning.pytorch.callbacks import EarlyStopping, LearningRateMonitor, Timer
 from lightning.pytorch.loggers import CSVLogger, WandbLogger
 from omegaconf import OmegaConf
 
@@ -241,9 +241,12 @@ class CountingTrainer(L.Trainer):
 def test_the_trainer_is_built_from_its_target_and_a_non_trainer_is_refused_by_name():
     cfg = compose(["trainer.max_steps=7", f"trainer._target_={__name__}.CountingTrainer"])
     callback = EarlyStopping(monitor="val/iou", mode="max")
-    trainer = build_trainer(cfg, logger=False, callbacks=[callback])
+    trainer = build_trainer(cfg, logger=False, callbacks=[callback], max_time={"minutes": 0.5})
     assert type(trainer) is CountingTrainer and trainer.max_steps == 7
     assert any(c is callback for c in trainer.callbacks)  # the run's own objects, not copies
+    # A run-time dict reaches Lightning as a dict (max_minutes' budget), not as a config node.
+    timer = next(c for c in trainer.callbacks if isinstance(c, Timer))
+    assert timer._duration == 30.0
     with pytest.raises(TypeError, match=r"trainer._target_='torch.nn.Linear' must name lightning.Trainer"):
         build_trainer(compose(["trainer._target_=torch.nn.Linear"]), logger=False)
     with pytest.raises(ValueError, match=r"trainer._target_='no.such.Trainer' cannot be imported"):

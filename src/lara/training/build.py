@@ -247,4 +247,6 @@ def build_trainer(cfg: DictConfig, **runtime) -> L.Trainer:
         raise ValueError(f"trainer._target_={t['_target_']!r} cannot be imported: {err}") from None
     if not (isinstance(cls, type) and issubclass(cls, L.Trainer)):
         raise TypeError(f"trainer._target_={t['_target_']!r} must name lightning.Trainer or a subclass of it")
-    return instantiate(t, **runtime)
+    # Partial, then called: the run-time objects reach the constructor as they are (passed through
+    # instantiate they would become OmegaConf nodes, e.g. a max_time dict that Lightning cannot read).
+    return instantiate(t, _partial_=True)(**runtime)
