@@ -235,14 +235,19 @@ def test_an_extra_callback_from_the_command_line():
 
 
 class CountingTrainer(L.Trainer):
-    """A Trainer subclass a user names in trainer._target_."""
+    """A Trainer subclass a user names in trainer._target_, with an argument of its own."""
+
+    def __init__(self, *args, milestones=(), **kwargs):
+        self.milestones = milestones
+        super().__init__(*args, **kwargs)
 
 
 def test_the_trainer_is_built_from_its_target_and_a_non_trainer_is_refused_by_name():
-    cfg = compose(["trainer.max_steps=7", f"trainer._target_={__name__}.CountingTrainer"])
+    cfg = compose(["trainer.max_steps=7", f"trainer._target_={__name__}.CountingTrainer", "+trainer.milestones=[2,5]"])
     callback = EarlyStopping(monitor="val/iou", mode="max")
     trainer = build_trainer(cfg, logger=False, callbacks=[callback], max_time={"minutes": 0.5})
     assert type(trainer) is CountingTrainer and trainer.max_steps == 7
+    assert type(trainer.milestones) is list and trainer.milestones == [2, 5]  # plain containers, not config nodes
     assert any(c is callback for c in trainer.callbacks)  # the run's own objects, not copies
     # A run-time dict reaches Lightning as a dict (max_minutes' budget), not as a config node.
     timer = next(c for c in trainer.callbacks if isinstance(c, Timer))

@@ -249,4 +249,4 @@ def build_trainer(cfg: DictConfig, **runtime) -> L.Trainer:
         raise TypeError(f"trainer._target_={t['_target_']!r} must name lightning.Trainer or a subclass of it")
     # Partial, then called: the run-time objects reach the constructor as they are (passed through
     # instantiate they would become OmegaConf nodes, e.g. a max_time dict that Lightning cannot read).
-    return instantiate(t, _partial_=True)(**runtime)
+    return instantiate(t, _partial_=True, _convert_="all")(**runtime)
