@@ -62,35 +62,40 @@ def test_distance_bands_come_from_the_sweep_config():
 
 
 def test_saving_again_updates_the_view_of_that_name(monkeypatch):
-    """A fake W&B server: the second save of a sweep's view updates it, no duplicate."""
-    from wandb_workspaces.workspaces import internal
+    """A fake W&B server behind wandb_workspaces' API calls: the second save of a sweep's view
+    updates it (its id, and the last-update time the server checks), no duplicate."""
+    from wandb_workspaces.workspaces import _api, internal
 
-    server = []  # the project's views: dicts with name, id, display name, spec
+    server = []  # the project's views: dicts with name, id, display name, spec, updated
 
-    def from_name(entity, project, name):
+    def fetch_view(entity, project, name):
         found = [v for v in server if v["name"] == name]
         if not found:
             raise ValueError(f"Workspace `{name}` not found in project `{project}`")
-        return internal.View(entity=entity, project=project, display_name=found[0]["display"], name=name,
-                             id=found[0]["id"], spec=found[0]["spec"])
+        v = found[0]
+        return internal.View(entity=entity, project=project, display_name=v["display"], name=name, id=v["id"],
+                             spec=v["spec"], updated_at=v["updated"])
 
     def upsert(view):
-        if view.id:  # an update of the view with this id
+        if view.id:  # an update of the view with this id, refused unless the save read its last update
             (stored,) = [v for v in server if v["id"] == view.id]
-            stored.update(spec=view.spec, display=view.display_name)
+            assert view.updated_at == stored["updated"], "the server would refuse this save as a conflict"
+            stored.update(spec=view.spec, display=view.display_name, updated=f"t{int(stored['updated'][1:]) + 1}")
         else:  # a new view (the server does not merge by name)
             server.append({"name": view.name, "id": f"id{len(server)}", "display": view.display_name,
-                           "spec": view.spec})
-        return {"upsertView": {"view": {"name": view.name, "id": view.id or server[-1]["id"]}}}
+                           "spec": view.spec, "updated": "t0"})
+            stored = server[-1]
+        return {"upsertView": {"view": {"name": view.name, "id": stored["id"], "updatedAt": stored["updated"]}}}
 
-    monkeypatch.setattr(internal.View, "from_name", classmethod(lambda cls, *a: from_name(*a)))
-    monkeypatch.setattr(internal, "upsert_view2", upsert)
-    monkeypatch.setattr(dashboard.ws.Workspace, "url", property(lambda self: f"https://w/{self._internal_name}"))
-    for _ in range(2):
+    monkeypatch.setattr(_api, "app_url", lambda: "https://w")
+    monkeypatch.setattr(_api, "fetch_view", fetch_view)
+    monkeypatch.setattr(_api, "upsert_view2", upsert)
+    for _ in range(3):
         dashboard.save_workspace(build_workspace("sensitivity_L_cpu", "e", "p"))
     dashboard.save_workspace(build_workspace("sensitivity_M_cpu", "e", "p"))
     assert [v["display"] for v in server] == ["LaRa ablation: sensitivity_L_cpu", "LaRa ablation: sensitivity_M_cpu"]
     assert server[0]["name"] == view_name("sensitivity_L_cpu") != view_name("sensitivity_M_cpu")
+    assert server[0]["updated"] == "t2"  # created, then updated twice
 
 
 def test_numeric_sweeps_get_a_scatter_against_the_key():

@@ -255,15 +255,19 @@ def check_online(timeout_s: float = 3.0) -> None:
 
 
 def save_workspace(workspace: ws.Workspace) -> ws.Workspace:
-    """Save a view, updating the project's view of the same (stable) name if there is one."""
-    from wandb_workspaces.workspaces import internal
+    """Save a view, updating the project's view of the same (stable) name if there is one.
 
+    The existing view is read through its URL (wandb_workspaces' Workspace.from_url); its id makes
+    the save an update, and its last-update time is the one the server checks before it lets a
+    save overwrite a view (this view is ours, regenerated from the sweep: overwriting is the intent).
+    """
     try:
-        existing = internal.View.from_name(workspace.entity, workspace.project, workspace._internal_name)
+        existing = ws.Workspace.from_url(workspace.url)
     except ValueError:  # "Workspace ... not found": the first save creates it
         existing = None
     if existing is not None:
-        workspace._internal_id = existing.id
+        workspace._internal_id = existing._internal_id
+        workspace._internal_updated_at = existing._internal_updated_at
     return workspace.save()
 
 
