@@ -21,6 +21,7 @@ from lara.geometry import BevGrid
 from lara.model.lara import query_grid_shape
 from lara.model_keys import EMBEDDING_GROUPS, LARA_TARGET, model_target, without_lara_keys
 from lara.paths import CONF_DIR
+from lara.records import IMPLICIT_VALUES
 from lara.training.module import BevSegmentationModule
 from lara.training.total_batch import accumulate_grad_batches
 
@@ -222,7 +223,7 @@ def wandb_run_id(output_dir: Path) -> dict:
 
 
 # What a trainer node without a `_target_` builds (configs and records saved before it had one).
-TRAINER_TARGET = "lightning.Trainer"
+TRAINER_TARGET = IMPLICIT_VALUES["trainer._target_"]
 
 
 def build_trainer(cfg: DictConfig, **runtime) -> L.Trainer:
