@@ -77,8 +77,15 @@ scheduler:
 metrics:
   distance_bands: [[0, 10], [10, 20], [20, 36]]   # metres from the ego origin
 
-callbacks:
-  image_every_n_val: 2     # log a cameras + GT + prediction image every n validations (W&B)
+callbacks:                 # each `_target_` node is built with Hydra's instantiate (lara.training.callbacks)
+  bev_examples:            # a cameras + GT + prediction picture every n validations (W&B, else a PNG)
+    _target_: lara.training.callbacks.BevExampleImages
+    every_n_val: 2
+  best_summary:            # the best validation's metrics as `best/...` in the W&B summary
+    _target_: lara.training.callbacks.BestValSummary
+  learning_rate:           # the LR every step; left out when there is no logger (logger=none)
+    _target_: lightning.pytorch.callbacks.LearningRateMonitor
+    logging_interval: step
   extra: {}                # name: {_target_: ..., ...}: more Lightning callbacks, e.g.
                            # +callbacks.extra.stop._target_=lightning.pytorch.callbacks.EarlyStopping
                            # +callbacks.extra.stop.monitor=val/iou +callbacks.extra.stop.mode=max

@@ -8,7 +8,9 @@ runtime) are left out. Keys added to the config since are in it with the value t
 the measured behaviour: `model.*` (conf/model/lara.yaml, LaRa's arguments, interpolated from the
 measured keys), `logger._target_` (which replaced `logger.kind: wandb`; loggers are
 result-neutral), options that are off (latents.init/compete/temperature, encoder_pretraining),
-and the conventions the bundle pins to their old values (encoder.pixel_offset, ...).
+and the conventions the bundle pins to their old values (encoder.pixel_offset, ...). Keys renamed
+since, or added with the value they implied before (the Trainer's and the logging callbacks'
+targets), are read through lara.records.upgraded, as an old run record is.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from helpers import compose, flatten
-from lara.records import IMPLICIT_VALUES
+from lara.records import upgraded
 
 INPUT_EMBEDDINGS_CPU_FIRST_POINT = {
     'azimuth_bias.fade_steps': 0,
@@ -168,7 +170,7 @@ def flat_config(overrides) -> dict:
 @pytest.mark.parametrize("sweep", sorted(FIRST_POINTS))
 def test_measured_sweep_resolves_as_when_measured(sweep):
     point, differences = FIRST_POINTS[sweep]
-    expected = {**IMPLICIT_VALUES, **INPUT_EMBEDDINGS_CPU_FIRST_POINT, **differences}  # IMPLICIT_VALUES: keys added since
+    expected = upgraded({**INPUT_EMBEDDINGS_CPU_FIRST_POINT, **differences})  # keys added or renamed since
     got = flat_config([f"sweep={sweep}", *point])
     # An option added since, null (off) now, is the config that was measured (as record.config_changes).
     changed = {k: (expected.get(k, "(unset)"), got.get(k, "(unset)"))

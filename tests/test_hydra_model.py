@@ -18,7 +18,8 @@ from helpers import compose
 from lara.geometry import BevGrid
 from lara.model.azimuth_prior import AzimuthPrior
 from lara.training.build import build_datamodule, build_logger, build_model, build_module, build_trainer
-from lara.training.callbacks import AzimuthPriorFade, logging_callbacks
+from lara.config_checks import config_problems
+from lara.training.callbacks import AzimuthPriorFade, BevExampleImages, logging_callbacks
 
 PAPER = ["experiment=paper_setting2_vis0", "data.dataroot=/nonexistent", "encoder.pretrained=false"]
 # Every model argument a different number, so an argument read from the wrong key shows.
@@ -229,6 +230,38 @@ def test_an_extra_callback_from_the_command_line():
     bad = compose(["experiment=tiny", "+callbacks.extra.x._target_=collections.OrderedDict"])
     with pytest.raises(TypeError, match="callbacks.extra.x._target_='collections.OrderedDict' must build a Lightning"):
         logging_callbacks(bad)
+
+
+def test_the_logging_callbacks_are_built_from_their_config_nodes():
+    cfg = compose(["experiment=tiny", "logger=csv", "callbacks.bev_examples.every_n_val=3",
+                   "callbacks.learning_rate.logging_interval=epoch"])
+    built = {type(c).__name__: c for c in logging_callbacks(cfg)}
+    assert set(built) == {"BevExampleImages", "BestValSummary", "LearningRateMonitor"}
+    assert built["BevExampleImages"].every_n_val == 3 and built["LearningRateMonitor"].logging_interval == "epoch"
+    left_out = {type(c).__name__ for c in logging_callbacks(compose(["experiment=tiny", "logger=csv",
+                                                                      "~callbacks.best_summary"]))}
+    assert left_out == {"BevExampleImages", "LearningRateMonitor"}
+
+
+class _MyPictures(BevExampleImages):
+    pass
+
+
+def test_a_logging_callback_target_must_build_its_class_or_a_subclass():
+    cfg = compose(["experiment=tiny", f"callbacks.bev_examples._target_={__name__}._MyPictures"])
+    assert [c for c in logging_callbacks(cfg) if type(c) is _MyPictures]
+    bad = compose(["experiment=tiny", "callbacks.best_summary._target_=lightning.pytorch.callbacks.EarlyStopping",
+                   "+callbacks.best_summary.monitor=val/iou"])
+    with pytest.raises(TypeError, match=r"callbacks.best_summary._target_='lightning.pytorch.callbacks.EarlyStopping' "
+                                        r"must build a lara.training.callbacks.BestValSummary .*callbacks.extra"):
+        logging_callbacks(bad)
+
+
+def test_a_callback_outside_the_known_names_is_refused_and_pointed_to_extra():
+    cfg = compose(["experiment=tiny", "+callbacks.stop._target_=lightning.pytorch.callbacks.EarlyStopping"])
+    with pytest.raises(ValueError, match="callbacks.stop: not a callback of this config .*callbacks.extra.stop"):
+        logging_callbacks(cfg)
+    assert any(line.startswith("callbacks.stop=") and "callbacks.extra.stop" in line for line in config_problems(cfg))
 
 
 # ----------------------------------------------------------------------------- conf/debug

@@ -5,7 +5,8 @@ import json
 import pytest
 
 from lara.atomic import read_json, write_json
-from lara.records import RESULT_NEUTRAL_KEYS, EvalRecord, RunRecord, config_changes, is_result_neutral
+from lara.records import (IMPLICIT_VALUES, RESULT_NEUTRAL_KEYS, EvalRecord, RunRecord, config_changes,
+                          is_result_neutral, upgraded)
 
 # The keys of metrics.json before the record had a dataclass: every one is still written.
 OLD_KEYS = ("status", "error", "overrides", "sweep_name", "choices", "hparams", "config", "best", "final", "test",
@@ -61,6 +62,17 @@ def test_result_neutral_keys_cover_their_sub_keys_and_never_count_as_changes():
     # an option added since, off (null): a point recorded before it existed is the same config
     assert config_changes({"seed": 0}, {"seed": 0, "latents.logit_scale": None}) == []
     assert config_changes({"seed": 0}, {"seed": 0, "latents.logit_scale": 8.0}) == ["latents.logit_scale: (unset) -> 8.0"]
+
+
+def test_a_record_with_a_key_by_its_old_name_reads_as_today():
+    old = {"seed": 0, "callbacks.image_every_n_val": 3}
+    now = upgraded(old)
+    assert now["callbacks.bev_examples.every_n_val"] == 3 and "callbacks.image_every_n_val" not in now
+    assert all(now[k] == v for k, v in IMPLICIT_VALUES.items())
+    # the logging callbacks are result-neutral; an extra callback is not
+    assert config_changes(old, {"seed": 0, "callbacks.bev_examples.every_n_val": 5}) == []
+    assert config_changes({"seed": 0}, {"seed": 0, "callbacks.extra.stop._target_": "x.EarlyStop"}) == [
+        "callbacks.extra.stop._target_: (unset) -> 'x.EarlyStop'"]
 
 
 def test_atomic_json_leaves_no_temporary_file(tmp_path):

@@ -83,7 +83,7 @@ def offline_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("wandb")
     bands = json.dumps([list(b) for b in sweep_distance_bands(SWEEP)])
     run_cli(["experiment=tiny", f"sweep={SWEEP}", "input_emb=rays", "seed=0", "trainer.max_steps=8",
-             "trainer.max_epochs=2", "callbacks.image_every_n_val=1", "data.tasks=[vehicle,drivable]",
+             "trainer.max_epochs=2", "callbacks.bev_examples.every_n_val=1", "data.tasks=[vehicle,drivable]",
              f"metrics.distance_bands={bands}", "logger=wandb", "hydra.run.dir=wb"], tmp, wandb_mode="offline")
     run_dir = tmp / "wb"
     summary, history = offline_run_keys(run_dir)

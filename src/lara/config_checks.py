@@ -23,6 +23,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from lara.model_keys import LARA_TARGET, model_target
 from lara.paths import CONF_DIR
+from lara.records import LOGGING_CALLBACKS
 
 # Lightning's seed_everything accepts numpy's uint32 seeds only.
 MAX_SEED = 2**32 - 1
@@ -147,7 +148,7 @@ def config_problems(cfg: DictConfig) -> list[str]:
     if warmup is not None and max_steps is not None and max_steps > 0 and warmup > max_steps:
         p.add("scheduler.warmup_steps", warmup, f"must be <= trainer.max_steps={max_steps} (the run would end "
               "inside its warm-up)")
-    p.integer("callbacks.image_every_n_val", 1)
+    _check_callbacks(p)
     _check_distance_bands(p)
     _check_cache_dir(p)
     if lara:  # the estimate counts LaRa's attention scores
@@ -425,6 +426,17 @@ def _check_trainer(p: Problems) -> int | None:
         p.add(key, value, "must be an integer >= 1 (batches), a fraction in (0, 1], or null"
               + (" (no validation: no best checkpoint)" if "val" in key else ""))
     return max_steps
+
+
+def _check_callbacks(p: Problems) -> None:
+    nodes = p.get("callbacks")
+    if not isinstance(nodes, DictConfig):
+        return
+    for name in nodes:
+        if name not in LOGGING_CALLBACKS and name != "extra":
+            p.add(f"callbacks.{name}", "(a callback)", f"not a callback of this config (valid: "
+                  f"{', '.join(LOGGING_CALLBACKS)}, extra); add your own as callbacks.extra.{name}")
+    p.integer("callbacks.bev_examples.every_n_val", 1)
 
 
 def _check_distance_bands(p: Problems) -> None:

@@ -41,10 +41,26 @@ FINISHED = ("ok", "capped")
 RESULT_NEUTRAL_KEYS = (
     "name", "sweep_name", "sweep", "launcher", "hydra", "logger", "trainer.enable_progress_bar",
     "data.cache_dir", "data.dataroot", "data.render_processes", "data.num_workers",
-    "resume_finished", "existing_run", "max_minutes", "callbacks.image_every_n_val", "memory_limit_gib",
+    "resume_finished", "existing_run", "max_minutes", "memory_limit_gib",
+    # The logging callbacks (LOGGING_CALLBACKS below), and the old name of one (RENAMED_KEYS) that
+    # records made before it hold. `callbacks.extra` is not neutral: an early stop is not.
+    "callbacks.bev_examples", "callbacks.best_summary", "callbacks.learning_rate", "callbacks.image_every_n_val",
 )
+# conf/train.yaml `callbacks.<name>` -> the class its `_target_` must build (or a subclass). They
+# only log, so they are result-neutral; a callback that may change training goes in `callbacks.extra`.
+LOGGING_CALLBACKS = {
+    "bev_examples": "lara.training.callbacks.BevExampleImages",
+    "best_summary": "lara.training.callbacks.BestValSummary",
+    "learning_rate": "lightning.pytorch.callbacks.LearningRateMonitor",
+}
 # The value a key had before the config held it: a record without it compares equal to that value.
-IMPLICIT_VALUES = {"trainer._target_": "lightning.Trainer"}
+IMPLICIT_VALUES = {
+    "trainer._target_": "lightning.Trainer",
+    **{f"callbacks.{name}._target_": target for name, target in LOGGING_CALLBACKS.items()},
+    "callbacks.learning_rate.logging_interval": "step",
+}
+# A key's old name -> its name now. A record made before the rename holds the old name.
+RENAMED_KEYS = {"callbacks.image_every_n_val": "callbacks.bev_examples.every_n_val"}
 HPARAM_KEYS = (
     "latents.N", "latents.M", "latents.L", "seed", "azimuth_bias.kappa", "latents.init_std",
     "decoder.residual", "data.min_visibility",
@@ -111,6 +127,13 @@ def flat_config(container: dict) -> dict:
     return json.loads(json.dumps(flat, default=str))
 
 
+def upgraded(flat: dict) -> dict:
+    """A flat config as it reads with today's key names: RENAMED_KEYS renamed, and the keys of
+    IMPLICIT_VALUES it does not hold added with their implicit values (records made before them)."""
+    renamed = {RENAMED_KEYS.get(k, k): v for k, v in flat.items()}
+    return {**IMPLICIT_VALUES, **renamed}
+
+
 def config_changes(recorded: dict, current: dict) -> list[str]:
     """'key: old -> new' for every result-relevant key whose value differs between two result_config()s.
 
@@ -118,9 +141,9 @@ def config_changes(recorded: dict, current: dict) -> list[str]:
     shorter still compares equal. A key missing on one side and null on the other is no change:
     options added since are null when off (e.g. latents.logit_scale), so a finished sweep point
     recorded before they existed is still the same config, and so is one missing a key of
-    IMPLICIT_VALUES that holds its implicit value.
+    IMPLICIT_VALUES that holds its implicit value, or one holding a key by its old name (RENAMED_KEYS).
     """
-    recorded, current = ({**IMPLICIT_VALUES, **c} for c in (recorded, current))
+    recorded, current = upgraded(recorded), upgraded(current)
     changes = []
     # LaRa's model.<argument>s only interpolate user-facing keys, compared themselves (model_settings);
     # configs written with them (a checkpoint's) compare equal to those without. A baseline's are compared.

@@ -1,5 +1,6 @@
-"""Callbacks: prediction pictures (W&B or PNG), the best validation in the W&B summary, the LR,
-the fade of the azimuth prior, and any `_target_` callbacks of `callbacks.extra`.
+"""Callbacks: prediction pictures (W&B or PNG), the best validation in the W&B summary, the LR
+(each a node of conf/train.yaml `callbacks`), the fade of the azimuth prior, and any `_target_`
+callbacks of `callbacks.extra`.
 
 What a W&B run holds (the dashboard, lara.analysis.dashboard, reads these keys):
 - history, against `trainer/global_step`: train/loss, val/loss, val/iou..., lr-AdamW,
@@ -20,12 +21,12 @@ import cv2
 import lightning as L
 import numpy as np
 import torch
-from hydra.utils import instantiate
+from hydra.utils import get_class, instantiate
 from lightning.pytorch.callbacks import LearningRateMonitor
 from lightning.pytorch.loggers import WandbLogger
 
 from lara.data.batch import denormalise_image
-from lara.records import BEST_PREFIX, IMAGE_KEY, MASKS_KEY
+from lara.records import BEST_PREFIX, IMAGE_KEY, LOGGING_CALLBACKS, MASKS_KEY
 from lara.training.metrics import count_iou
 from lara.model_keys import LARA_TARGET, model_target
 from lara.visualise import bev_for_display, example_image, fit_height, with_ego_marker
@@ -36,17 +37,33 @@ PNG_DIR = "bev_examples"
 def logging_callbacks(cfg) -> list[L.Callback]:
     """The callbacks of a training run besides its checkpoints (run.py `_fit`).
 
-    Pictures, the best validation in the W&B summary, the LR (with a logger), the azimuth prior's
-    fade (azimuth_bias.fade_steps > 0) and every `callbacks.extra.<name>` with a `_target_`, e.g.
+    Each node of `cfg.callbacks` built with Hydra's instantiate: the pictures, the best validation
+    in the W&B summary and the LR (only with a logger: LearningRateMonitor refuses a Trainer
+    without one), then every `callbacks.extra.<name>`, e.g.
     `+callbacks.extra.early_stop._target_=lightning.pytorch.callbacks.EarlyStopping
     +callbacks.extra.early_stop.monitor=val/iou +callbacks.extra.early_stop.mode=max`.
+    `~callbacks.<name>` (or `callbacks.<name>=null`) leaves one out. The azimuth prior's fade
+    (azimuth_bias.fade_steps > 0) is part of LaRa's training, not a choice, so it is added here.
     """
-    callbacks = [BevExampleImages(cfg.callbacks.image_every_n_val), BestValSummary()]
-    if cfg.logger.get("_target_") is not None:  # LearningRateMonitor refuses a Trainer without a logger
-        callbacks.append(LearningRateMonitor(logging_interval="step"))
+    nodes = cfg.callbacks or {}
+    unknown = sorted(set(nodes) - set(LOGGING_CALLBACKS) - {"extra"})
+    if unknown:  # config_checks refuses it first; this guards the callers that skip those checks
+        raise ValueError(f"callbacks.{unknown[0]}: not a callback of this config (valid: "
+                         f"{', '.join(LOGGING_CALLBACKS)}, extra); add your own as callbacks.extra.{unknown[0]}")
+    callbacks = []
+    for name, expected in LOGGING_CALLBACKS.items():
+        node = nodes.get(name)
+        if node is None or (name == "learning_rate" and cfg.logger.get("_target_") is None):
+            continue
+        callback = instantiate(node, _convert_="all")
+        if not isinstance(callback, get_class(expected)):
+            raise TypeError(f"callbacks.{name}._target_={node.get('_target_')!r} must build a {expected} "
+                            "(or a subclass): it is a logging callback, result-neutral in the run records; "
+                            "add other callbacks as callbacks.extra.<name>")
+        callbacks.append(callback)
     if model_target(cfg) == LARA_TARGET and cfg.azimuth_bias.fade_steps > 0:  # only LaRa has the prior
         callbacks.append(AzimuthPriorFade(cfg.azimuth_bias.fade_steps))
-    for name, node in (cfg.callbacks.get("extra") or {}).items():
+    for name, node in (nodes.get("extra") or {}).items():
         callback = instantiate(node)
         if not isinstance(callback, L.Callback):
             raise TypeError(f"callbacks.extra.{name}._target_={node.get('_target_')!r} must build a Lightning "
@@ -152,7 +169,9 @@ class BevExampleImages(L.Callback):
     PNG in <trainer.default_root_dir>/bev_examples/ (run dir of train.py and eval.py)."""
 
     def __init__(self, every_n_val: int = 2):
-        self.every_n_val = max(1, int(every_n_val))
+        if int(every_n_val) < 1:
+            raise ValueError(f"callbacks.bev_examples.every_n_val must be >= 1, got {every_n_val}")
+        self.every_n_val = int(every_n_val)
         self._count = 0
         self._batch = None
 
