@@ -15,7 +15,8 @@ from omegaconf import OmegaConf
 
 from helpers import REPO, compose
 from lara.geometry import BevGrid
-from lara.model.attention_layers import MultiHeadAttention, attention_weights, competitive_attention_weights
+from lara.model.attention_layers import (CompetitionOverQueries, LogitScale, MultiHeadAttention, PerQueryTemperature,
+                                        SoftmaxOverKeys, attention_weights, competitive_attention_weights)
 from lara.model.lara import initial_latents
 from lara.training.build import build_datamodule, build_model, build_module
 
@@ -87,9 +88,9 @@ def test_the_candidates_are_off_by_default():
     assert (cfg.latents.init, cfg.latents.compete, cfg.latents.temperature) == ("normal", False, False)
     assert cfg.encoder_pretraining is None and cfg.azimuth_bias.fade_steps == 0
     model = tiny_model(compose(["experiment=tiny"]))
-    assert model.encoder_block.attn.compete is False and model.encoder_block.attn.log_temperature is None
+    assert isinstance(model.encoder_block.attn.weighting, SoftmaxOverKeys)
     assert cfg.latents.logit_scale is None and cfg.decoder.logit_scale is None
-    assert model.encoder_block.attn.log_logit_scale is None and model.decoder_block.attn.log_logit_scale is None
+    assert len(model.encoder_block.attn.query_scales) == 0 and len(model.decoder_block.attn.query_scales) == 0
 
 
 # ---- latent competition -----------------------------------------------------------------------
@@ -133,7 +134,8 @@ def test_the_models_input_attention_competes():
     # (up to rounding: asked for, the decoder's attention is explicit instead of SDPA), and not
     # those of ordinary attention.
     torch.testing.assert_close(model(images, k, e), logits, atol=1e-3, rtol=1e-3)
-    model.encoder_block.attn.compete = False
+    assert isinstance(model.encoder_block.attn.weighting, CompetitionOverQueries)
+    model.encoder_block.attn.weighting = SoftmaxOverKeys()
     assert not torch.allclose(model(images, k, e), logits, atol=1e-2, rtol=1e-2)
 
 
@@ -159,13 +161,14 @@ def test_a_bad_latent_init_names_the_key_and_the_choices():
 def test_the_temperature_of_a_latent_scales_its_logits():
     torch.manual_seed(0)
     plain = MultiHeadAttention(query_dim=8, context_dim=6, heads=2)
-    tempered = MultiHeadAttention(query_dim=8, context_dim=6, heads=2, query_temperatures=3)
+    temperature = PerQueryTemperature(3)
+    tempered = MultiHeadAttention(query_dim=8, context_dim=6, heads=2, query_scales=[temperature])
     tempered.load_state_dict(plain.state_dict(), strict=False)
-    assert tempered.log_temperature.shape == (3, 1) and (tempered.log_temperature == 0).all()  # 1 at init
+    assert temperature.log_temperature.shape == (3, 1) and (temperature.log_temperature == 0).all()  # 1 at init
     x, ctx = torch.randn(2, 3, 8), torch.randn(2, 5, 6)
     torch.testing.assert_close(tempered(x, ctx), plain(x, ctx))
     with torch.no_grad():
-        tempered.log_temperature.fill_(math.log(2.0))
+        temperature.log_temperature.fill_(math.log(2.0))
         plain.to_q.weight.mul_(2.0), plain.to_q.bias.mul_(2.0)  # doubled queries = doubled logits
     torch.testing.assert_close(tempered(x, ctx), plain(x, ctx))
 
@@ -175,15 +178,33 @@ def test_the_temperature_of_a_latent_scales_its_logits():
 def test_the_logit_scale_multiplies_every_logit_and_is_learned():
     torch.manual_seed(0)
     plain = MultiHeadAttention(query_dim=8, context_dim=6, heads=2)
-    scaled = MultiHeadAttention(query_dim=8, context_dim=6, heads=2, logit_scale=4.0)
+    scale = LogitScale(4.0)
+    scaled = MultiHeadAttention(query_dim=8, context_dim=6, heads=2, query_scales=[scale])
     scaled.load_state_dict(plain.state_dict(), strict=False)
-    assert scaled.log_logit_scale.exp().item() == pytest.approx(4.0)
+    assert scale.log_logit_scale.exp().item() == pytest.approx(4.0)
     x, ctx = torch.randn(2, 3, 8), torch.randn(2, 5, 6)
     with torch.no_grad():
         plain.to_q.weight.mul_(4.0), plain.to_q.bias.mul_(4.0)  # 4x queries = 4x logits
     torch.testing.assert_close(scaled(x, ctx), plain(x, ctx))
     scaled(x, ctx).sum().backward()
-    assert scaled.log_logit_scale.grad is not None and scaled.log_logit_scale.grad != 0
+    assert scale.log_logit_scale.grad is not None and scale.log_logit_scale.grad != 0
+    with pytest.raises(ValueError, match="logit_scale must be > 0"):
+        LogitScale(0.0)
+
+
+def test_a_checkpoint_with_the_scales_old_parameter_names_loads_into_the_parts():
+    torch.manual_seed(0)
+    attn = MultiHeadAttention(query_dim=8, context_dim=6, heads=2, query_scales=[PerQueryTemperature(3), LogitScale(4.0)])
+    with torch.no_grad():
+        attn.query_scales[0].log_temperature.normal_(), attn.query_scales[1].log_logit_scale.fill_(0.5)
+    state = attn.state_dict()
+    # as saved before the scales were parts: MultiHeadAttention's own parameters
+    old = {k.replace("query_scales.0.", "").replace("query_scales.1.", ""): v for k, v in state.items()}
+    assert "log_temperature" in old and "log_logit_scale" in old
+    fresh = MultiHeadAttention(query_dim=8, context_dim=6, heads=2, query_scales=[PerQueryTemperature(3), LogitScale(1.0)])
+    fresh.load_state_dict(old)  # strict: every key found
+    x, ctx = torch.randn(2, 3, 8), torch.randn(2, 5, 6)
+    torch.testing.assert_close(fresh(x, ctx), attn(x, ctx), rtol=0, atol=0)
 
 
 def test_sharp_attention_starts_sharper_than_the_default():

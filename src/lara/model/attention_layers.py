@@ -3,13 +3,15 @@
 All attention goes through F.scaled_dot_product_attention. The attention weights are only
 materialised when a caller asks for them (return_attention=True, for analysis): the decoder
 of the paper config would otherwise hold 40,000 x 256 x 16 weights per sample. The one
-exception is query competition (`compete=True`, slot-attention style), which SDPA cannot
-compute: it always materialises its [B, H, Lq, Lk] weights.
+exception is query competition (CompetitionOverQueries, slot-attention style), which SDPA
+cannot compute: it always materialises its [B, H, Lq, Lk] weights.
 
 Shapes: B batch, Lq queries, Lk keys, H heads, D = inner width, Dh = D / H.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -49,6 +51,57 @@ def competitive_attention_weights(
     return shares / shares.sum(dim=-1, keepdim=True)
 
 
+class SoftmaxOverKeys(nn.Module):
+    """Ordinary attention: each query's softmax over the keys, through SDPA unless the weights are
+    asked for (return_attention, then the explicit attention_weights)."""
+
+    def forward(self, q, k, v, bias=None, return_attention: bool = False):
+        # q [B, H, Lq, Dh], k, v [B, H, Lk, Dh] -> out [B, H, Lq, Dh], weights [B, H, Lq, Lk] or None
+        if not return_attention:
+            return F.scaled_dot_product_attention(q, k, v, attn_mask=bias), None
+        weights = attention_weights(q, k, bias)
+        return weights @ v, weights
+
+
+class CompetitionOverQueries(nn.Module):
+    """Slot-attention style: the queries compete for each key (competitive_attention_weights).
+    SDPA cannot compute it, so its weights are always materialised."""
+
+    def forward(self, q, k, v, bias=None, return_attention: bool = False):
+        weights = competitive_attention_weights(q, k, bias)  # [B, H, Lq, Lk]
+        return weights.to(v.dtype) @ v, weights
+
+
+class PerQueryTemperature(nn.Module):
+    """A learned temperature per query (exp of a parameter, 1 at init) that multiplies that
+    query's logits in every head."""
+
+    def __init__(self, num_queries: int):
+        super().__init__()
+        self.log_temperature = nn.Parameter(torch.zeros(num_queries, 1))  # [Lq, 1]
+
+    def forward(self, q: torch.Tensor) -> torch.Tensor:
+        return q * self.log_temperature.exp().to(q.dtype)  # [B, H, Lq, Dh] * [Lq, 1]
+
+
+class LogitScale(nn.Module):
+    """One learned scale (exp of a parameter, `init` at init) that multiplies every logit, so that
+    the attention can start sharp instead of near-uniform."""
+
+    def __init__(self, init: float):
+        super().__init__()
+        if not init > 0:
+            raise ValueError(f"attention logit_scale must be > 0 (or None: off), got {init}")
+        self.log_logit_scale = nn.Parameter(torch.tensor(float(init)).log())  # []
+
+    def forward(self, q: torch.Tensor) -> torch.Tensor:
+        return q * self.log_logit_scale.exp().to(q.dtype)
+
+
+# The parameter names of the query scales before they were parts of their own (checkpoints hold them).
+_OLD_SCALE_NAMES = {PerQueryTemperature: "log_temperature", LogitScale: "log_logit_scale"}
+
+
 class MultiHeadAttention(nn.Module):
     """Attention of queries [B, Lq, query_dim] over a context [B, Lk, context_dim].
 
@@ -56,11 +109,9 @@ class MultiHeadAttention(nn.Module):
     projected back to query_dim. `bias` is an additive logit bias broadcastable to
     [B, H, Lq, Lk] (the azimuth prior).
 
-    compete: the queries compete for the keys (competitive_attention_weights) instead of each
-    query's softmax over the keys. query_temperatures=Lq: a learned temperature per query
-    (exp of a parameter, 1 at init) multiplies that query's logits in every head. logit_scale=s:
-    one learned scale (exp of a parameter, s at init) multiplies every logit, so that the
-    attention starts sharp instead of near-uniform.
+    The options are parts, not flags: `weighting` turns logits into weights and mixes the values
+    (SoftmaxOverKeys, the default, or CompetitionOverQueries); each of `query_scales`
+    (PerQueryTemperature, LogitScale) multiplies q, hence the logits, in turn.
     """
 
     def __init__(
@@ -70,26 +121,21 @@ class MultiHeadAttention(nn.Module):
         context_dim: int,
         heads: int,
         dim: int | None = None,
-        compete: bool = False,
-        query_temperatures: int | None = None,
-        logit_scale: float | None = None,
+        weighting: nn.Module | None = None,
+        query_scales: Sequence[nn.Module] = (),
     ):
         super().__init__()
         dim = query_dim if dim is None else dim
-        if logit_scale is not None and not logit_scale > 0:
-            raise ValueError(f"attention logit_scale must be > 0 (or None: off), got {logit_scale}")
         if dim % heads != 0:
             raise ValueError(f"attention heads={heads} does not divide its width dim={dim}")
         self.heads = heads
-        self.compete = bool(compete)
-        # [Lq, 1]: scales q of each query, i.e. its logits, shared by the heads.
-        self.log_temperature = None if query_temperatures is None else nn.Parameter(torch.zeros(query_temperatures, 1))
-        # []: scales every logit (q), learned in log space.
-        self.log_logit_scale = None if logit_scale is None else nn.Parameter(torch.tensor(float(logit_scale)).log())
+        self.weighting = SoftmaxOverKeys() if weighting is None else weighting
+        self.query_scales = nn.ModuleList(query_scales)
         self.to_q = nn.Linear(query_dim, dim)
         self.to_k = nn.Linear(context_dim, dim)
         self.to_v = nn.Linear(context_dim, dim)
         self.to_out = nn.Linear(dim, query_dim)
+        self.register_load_state_dict_pre_hook(_load_old_scale_names)
 
     def _split(self, x: torch.Tensor) -> torch.Tensor:
         # [B, L, D] -> [B, H, L, Dh]
@@ -104,24 +150,23 @@ class MultiHeadAttention(nn.Module):
         return_attention: bool = False,
     ):
         q, k, v = self._split(self.to_q(x)), self._split(self.to_k(context)), self._split(self.to_v(context))
-        if self.log_temperature is not None:
-            q = q * self.log_temperature.exp().to(q.dtype)  # [B, H, Lq, Dh] * [Lq, 1]
-        if self.log_logit_scale is not None:
-            q = q * self.log_logit_scale.exp().to(q.dtype)
+        for scale in self.query_scales:
+            q = scale(q)
         if bias is not None:
             bias = bias.to(q.dtype)  # under autocast q is bf16/fp16; SDPA kernels want the mask to match
-        weights = None
-        if self.compete:
-            weights = competitive_attention_weights(q, k, bias)  # [B, H, Lq, Lk]
-            out = weights.to(v.dtype) @ v
-        elif return_attention:
-            weights = attention_weights(q, k, bias)  # [B, H, Lq, Lk]
-            out = weights @ v
-        else:
-            out = F.scaled_dot_product_attention(q, k, v, attn_mask=bias)
+        out, weights = self.weighting(q, k, v, bias, return_attention)  # [B, H, Lq, Dh], [B, H, Lq, Lk] | None
         b, h, n, dh = out.shape
         out = self.to_out(out.transpose(1, 2).reshape(b, n, h * dh))  # [B, Lq, query_dim]
         return (out, weights) if return_attention else out
+
+
+def _load_old_scale_names(module, state_dict, prefix, *args):
+    """A checkpoint saved when the scales were MultiHeadAttention's own parameters
+    (`attn.log_temperature`) loads into the parts (`attn.query_scales.0.log_temperature`)."""
+    for i, scale in enumerate(module.query_scales):
+        name = _OLD_SCALE_NAMES.get(type(scale))
+        if name is not None and prefix + name in state_dict:
+            state_dict[f"{prefix}query_scales.{i}.{name}"] = state_dict.pop(prefix + name)
 
 
 class FeedForward(nn.Module):
@@ -144,6 +189,7 @@ class CrossAttentionBlock(nn.Module):
 
     residual=True for the latent <- input block; the paper's decoder (BEV query <- latents)
     uses residual=False, because a segmentation feature is not a residual of coordinates.
+    `weighting` and `query_scales` are MultiHeadAttention's parts.
     """
 
     def __init__(
@@ -155,17 +201,15 @@ class CrossAttentionBlock(nn.Module):
         dim: int | None = None,
         mlp_ratio: float = 1.0,
         residual: bool = True,
-        compete: bool = False,
-        query_temperatures: int | None = None,
-        logit_scale: float | None = None,
+        weighting: nn.Module | None = None,
+        query_scales: Sequence[nn.Module] = (),
     ):
         super().__init__()
         self.residual = residual
         self.norm_query = nn.LayerNorm(query_dim)
         self.norm_context = nn.LayerNorm(context_dim)
         self.attn = MultiHeadAttention(query_dim=query_dim, context_dim=context_dim, heads=heads, dim=dim,
-                                       compete=compete, query_temperatures=query_temperatures,
-                                       logit_scale=logit_scale)
+                                       weighting=weighting, query_scales=query_scales)
         self.norm_mlp = nn.LayerNorm(query_dim)
         self.mlp = FeedForward(query_dim, mlp_ratio)
 

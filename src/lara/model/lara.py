@@ -19,7 +19,8 @@ Geometry-free symmetry breaking (also off by default): latent_init="orthogonal",
 latent_competition (the latents compete for the tokens, slot-attention style),
 latent_temperature (a learned temperature per latent in the input cross-attention), and
 input_logit_scale / decoder_logit_scale (one learned scale of every logit of the input / decoder
-cross-attention, started at the given value: sharp attention from the first step).
+cross-attention, started at the given value: sharp attention from the first step). Each is
+built here as a part of its attention (lara.model.attention_layers).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from lara.geometry import BevGrid, downsampled_grid_shape
-from lara.model.attention_layers import CrossAttentionBlock, SelfAttentionBlock, check_heads
+from lara.model.attention_layers import (CompetitionOverQueries, CrossAttentionBlock, LogitScale, PerQueryTemperature,
+                                        SelfAttentionBlock, check_heads)
 from lara.model.azimuth_prior import AzimuthPrior, load_old_prior_keys
 from lara.model.bev_cnn import BevDecoderCNN
 from lara.model.bev_model import BevModel
@@ -129,9 +131,9 @@ class LaRa(BevModel):
             heads=cross_heads,
             mlp_ratio=mlp_ratio,
             residual=True,
-            compete=latent_competition,
-            query_temperatures=num_latents if latent_temperature else None,
-            logit_scale=input_logit_scale,
+            weighting=CompetitionOverQueries() if latent_competition else None,
+            query_scales=[*([PerQueryTemperature(num_latents)] if latent_temperature else []),
+                          *([LogitScale(input_logit_scale)] if input_logit_scale is not None else [])],
         )
         self.self_blocks = nn.ModuleList(
             SelfAttentionBlock(dim=latent_dim, heads=self_heads, mlp_ratio=mlp_ratio) for _ in range(num_layers)
@@ -142,7 +144,7 @@ class LaRa(BevModel):
             heads=decoder_heads,
             mlp_ratio=mlp_ratio,
             residual=residual_decoder,
-            logit_scale=decoder_logit_scale,
+            query_scales=[LogitScale(decoder_logit_scale)] if decoder_logit_scale is not None else [],
         )
         self.bev_cnn = BevDecoderCNN(in_channels=query_dim, num_outputs=num_outputs, width=bev_cnn_width,
                                      output_prior=output_prior)
