@@ -29,15 +29,18 @@ def readme_steps(heading: str) -> dict:
     text = (REPO / "README.md").read_text()
     assert heading in text, f"README.md has no section {heading!r}"
     section = text.split(heading, 1)[1].split("\n## ", 1)[0]
-    blocks = dict.fromkeys(("python", "yaml", "bash"))
+    blocks = {"python": [], "yaml": [], "bash": []}
     for lang, body in re.findall(r"```(python|yaml|bash)\n(.*?)```", section, flags=re.S):
-        assert blocks[lang] is None, f"{heading}: more than one {lang} block"
-        blocks[lang] = body
-    assert all(blocks.values()), f"{heading}: expected a python, a yaml and a bash block, got {blocks}"
-    py_file = re.match(r"# (\S+\.py)", blocks["python"]).group(1)
-    yaml_path = re.match(r"# (conf/\S+\.yaml)", blocks["yaml"]).group(1)
-    override = re.search(r"python src/train\.py (\S+=\S+)\s*$", blocks["bash"].strip()).group(1)
-    return {"python": (py_file, blocks["python"]), "yaml": (yaml_path, blocks["yaml"]), "override": override}
+        blocks[lang].append(body)
+    assert len(blocks["python"]) == len(blocks["yaml"]) == 1 and blocks["bash"], \
+        f"{heading}: expected a python, a yaml and one or more bash blocks, got {blocks}"
+    python, yaml = blocks["python"][0], blocks["yaml"][0]
+    py_file = re.match(r"# (\S+\.py)", python).group(1)
+    yaml_path = re.match(r"# (conf/\S+\.yaml)", yaml).group(1)
+    # each bash block: the overrides of its `python src/train.py ...` line
+    overrides = [re.search(r"python src/train\.py ((?:\S+=\S+\s*)+)$", b.strip()).group(1).split() for b in blocks["bash"]]
+    return {"python": (py_file, python), "yaml": (yaml_path, yaml), "override": overrides[0][0],
+            "more": overrides[1:]}
 
 
 def nuscenes_like_rig(batch: int, cameras: int, image_size) -> tuple[torch.Tensor, torch.Tensor]:
@@ -88,3 +91,13 @@ def test_readme_embedding_steps_build_and_run(group, tmp_path, monkeypatch):
     logits = model(images, intrinsics, cam_to_ego)
     assert logits.shape == (2, 1, *BevGrid(**cfg.grid).shape)
     assert torch.isfinite(logits).all()
+
+    if group == "input_emb":  # the README's second command: the new embedding as a composite's part
+        assert len(steps["more"]) == 1, "the README shows how to add the embedding to a composite"
+        with initialize_config_dir(config_dir=str(root / "conf"), version_base="1.3"):
+            cfg = compose(config_name="train", overrides=[*steps["more"][0], "experiment=tiny"])
+        model = build_model(cfg, num_cameras=cameras, grid=BevGrid(**cfg.grid), num_outputs=1, image_size=image_size)
+        composite = model.input_embedding
+        assert type(composite.parts[-1]).__module__ == module_name and composite.names[-1] == choice
+        assert composite.out_dim == sum(p.out_dim for p in composite.parts) and len(composite.parts) > 1
+        assert torch.isfinite(model(images, intrinsics, cam_to_ego)).all()

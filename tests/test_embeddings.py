@@ -8,9 +8,9 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from helpers import CONF
+from helpers import CONF, compose
+from lara.config_checks import config_problems
 from lara.embeddings.input import (
-    INPUT_EMBEDDINGS,
     CameraIndexEmbedding,
     CompositeEmbedding,
     InputEmbedding,
@@ -20,6 +20,8 @@ from lara.embeddings.input import (
 )
 from lara.embeddings.query import CoordsRadialQuery, FourierQuery, LearnedQuery, QueryEmbedding
 from lara.geometry import camera_rotation, rigid_transform
+from lara.model_keys import option_targets
+from lara.training.build import build_input_embedding
 
 
 
@@ -46,7 +48,7 @@ def rig(num_cameras: int, batch: int = 2, fx: float = 30.0, cx: float = 59.5, cy
     ],
 )
 def test_each_input_embedding_config_gives_its_shape(name, channels):
-    emb = instantiate(OmegaConf.load(CONF / "input_emb" / f"{name}.yaml"), num_cameras=6)
+    emb = build_input_embedding(compose([f"input_emb={name}"]).input_emb, num_cameras=6)
     intrinsics, cam_to_ego = rig(6, batch=2)
     raw = emb(intrinsics, cam_to_ego, feat_hw=(7, 15), stride=8)
     assert isinstance(emb, InputEmbedding) and emb.out_dim == channels
@@ -54,17 +56,30 @@ def test_each_input_embedding_config_gives_its_shape(name, channels):
     assert torch.isfinite(raw).all()
 
 
-def test_the_composite_part_names_are_the_input_emb_options_that_build_them_alone():
-    """One name per embedding: a composite's `parts` name the group's own options."""
-    single = {}
-    for path in sorted((CONF / "input_emb").glob("*.yaml")):
-        target = OmegaConf.load(path)._target_
-        if target != "lara.embeddings.input.CompositeEmbedding":
-            single[path.stem] = target
-    assert single == {name: f"{cls.__module__}.{cls.__name__}" for name, cls in INPUT_EMBEDDINGS.items()}
-    for path in (CONF / "input_emb").glob("*.yaml"):
-        cfg = OmegaConf.load(path)
-        assert set(cfg.get("parts", [])) <= set(single), path.name
+def test_a_composite_s_parts_are_the_configs_of_the_group_s_own_options():
+    """One name per embedding: each part of a composite is composed from the option of that name."""
+    targets = option_targets("input_emb")
+    composites = [name for name, target in targets.items() if target == f"{CompositeEmbedding.__module__}.CompositeEmbedding"]
+    assert composites == ["cam_idx_fourier", "rays_cam_idx_fourier"]
+    for name in composites:
+        cfg = compose([f"input_emb={name}"])
+        for part, node in cfg.input_emb.parts.items():
+            alone = compose([f"input_emb={part}"]).input_emb
+            assert OmegaConf.to_container(node, resolve=True) == OmegaConf.to_container(alone, resolve=True), (name, part)
+    # a part is added from the command line as another option's config
+    cfg = compose(["input_emb=cam_idx_fourier", "+input_emb@input_emb.parts.rays=rays"])
+    emb = build_input_embedding(cfg.input_emb, num_cameras=6)
+    assert emb.names == ["cam_idx", "fourier", "rays"] and emb.out_dim == 1 + 102 + 6
+    assert composites == sorted(set(targets) - {"rays", "plucker", "cam_idx", "fourier", "petr"})
+
+
+def test_a_composite_s_part_keeps_its_option_and_a_part_given_as_a_name_is_refused():
+    cfg = compose(["input_emb=rays_cam_idx_fourier", "input_emb.parts.fourier.num_bands=4"])
+    assert build_input_embedding(cfg.input_emb, num_cameras=6).out_dim == 6 + 1 + 2 * (1 + 2 * 4)
+    bad = compose(["input_emb=cam_idx_fourier", "input_emb.parts.fourier.num_bands=-2"])
+    assert "input_emb.parts.fourier.num_bands=-2: must be an integer >= 0" in config_problems(bad)
+    assert any(line.startswith("input_emb.parts=") and "must map each part's name to its config" in line
+               for line in config_problems(compose(["input_emb=rays", "+input_emb.parts=[rays,fourier]"])))
 
 
 def test_a_target_that_is_not_an_embedding_is_refused_naming_the_group():
@@ -87,15 +102,17 @@ def test_a_target_that_is_not_an_embedding_is_refused_naming_the_group():
 
 def test_composite_is_the_concatenation_of_its_parts():
     intrinsics, cam_to_ego = rig(3)
-    emb = CompositeEmbedding(parts=["rays", "fourier"], num_cameras=3, options={"fourier": {"num_bands": 4}})
+    emb = CompositeEmbedding(parts={"rays": RayEmbedding(3), "fourier": FourierEmbedding(3, num_bands=4)}, num_cameras=3)
     raw = emb(intrinsics, cam_to_ego, (5, 6))
     torch.testing.assert_close(raw[..., :6], RayEmbedding()(intrinsics, cam_to_ego, (5, 6)))
     torch.testing.assert_close(raw[..., 6:], FourierEmbedding(num_bands=4)(intrinsics, cam_to_ego, (5, 6)))
 
 
-def test_composite_rejects_an_unknown_part():
-    with pytest.raises(ValueError, match="unknown.*'raysx'"):
-        CompositeEmbedding(parts=["raysx"], num_cameras=6)
+def test_composite_rejects_a_part_that_is_not_an_embedding_and_no_parts():
+    with pytest.raises(TypeError, match="input_emb.parts.x built a Identity, not a lara.embeddings.input.InputEmbedding"):
+        CompositeEmbedding(parts={"x": torch.nn.Identity()}, num_cameras=6)
+    with pytest.raises(ValueError, match="input_emb.parts is empty"):
+        CompositeEmbedding(parts={}, num_cameras=6)
 
 
 def test_cam_idx_built_for_6_cameras_rejects_5():
@@ -218,3 +235,29 @@ def test_fourier_query_keeps_the_axes_on_a_non_square_grid():
 def test_learned_query_has_x_times_y_times_32_parameters():
     query = LearnedQuery(grid_shape=(10, 7))
     assert sum(p.numel() for p in query.parameters()) == 10 * 7 * 32
+
+
+def test_a_checkpoint_saved_with_the_parts_as_names_rebuilds_the_same_model():
+    from lara.evaluation.evaluate_checkpoint import checkpoint_config
+    from lara.geometry import BevGrid
+    from lara.training.build import build_model
+
+    cfg = compose(["experiment=tiny", "input_emb=cam_idx_fourier"])
+    cfg.data.cache_dir = None  # its default needs Hydra's runtime
+    saved = OmegaConf.to_container(cfg, resolve=True)
+    parts = saved["input_emb"]["parts"]
+    saved["input_emb"] = {"_target_": saved["input_emb"]["_target_"], "parts": ["cam_idx", "fourier"],  # as saved before
+                          "options": {"cam_idx": {"init_std": parts["cam_idx"]["init_std"]}, "fourier": {"num_bands": 25}}}
+
+    def build(c):
+        return build_model(c, num_cameras=6, grid=BevGrid.from_config(c.grid), num_outputs=1,
+                           image_size=tuple(c.data.image_size))
+
+    torch.manual_seed(0)
+    now = build(cfg)
+    torch.manual_seed(0)
+    rebuilt = build(checkpoint_config("old.ckpt", {"lara_config": saved}))
+    assert rebuilt.input_embedding.names == ["cam_idx", "fourier"]
+    rebuilt.load_state_dict(now.state_dict())  # strict: the same tensors under the same names
+    for (k, a), (_, b) in zip(sorted(now.state_dict().items()), sorted(rebuilt.state_dict().items())):
+        assert torch.equal(a, b), k

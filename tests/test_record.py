@@ -75,6 +75,31 @@ def test_a_record_with_a_key_by_its_old_name_reads_as_today():
         "callbacks.extra.stop._target_: (unset) -> 'x.EarlyStop'"]
 
 
+def test_a_composite_embedding_recorded_with_its_parts_as_names_is_the_same_config():
+    from helpers import compose
+    from lara.records import result_config, upgraded_config
+
+    now = result_config(compose(["input_emb=rays_cam_idx_fourier"]))
+    before = {k: v for k, v in now.items() if not k.startswith("input_emb.parts.")}
+    before.update({"input_emb.parts": ["rays", "cam_idx", "fourier"],  # as metrics.json held it before
+                   "input_emb.options.cam_idx.init_std": now["input_emb.parts.cam_idx.init_std"],
+                   "input_emb.options.fourier.num_bands": 25})
+    assert config_changes(before, now) == [] and config_changes(now, before) == []
+    assert config_changes({**before, "input_emb.options.fourier.num_bands": 10}, now) == [
+        "input_emb.parts.fourier.num_bands: 10 -> 25"]
+    assert config_changes({**before, "input_emb.parts": ["rays", "cam_idx"]}, now) == [
+        "input_emb.parts.fourier._target_: (unset) -> 'lara.embeddings.input.FourierEmbedding'",
+        "input_emb.parts.fourier.num_bands: (unset) -> 25"]
+    # a checkpoint's nested config
+    old = {"seed": 0, "input_emb": {"_target_": "lara.embeddings.input.CompositeEmbedding", "parts": ["rays", "fourier"],
+                                    "options": {"fourier": {"num_bands": 4}}}}
+    assert upgraded_config(old)["input_emb"] == {"_target_": "lara.embeddings.input.CompositeEmbedding", "parts": {
+        "rays": {"_target_": "lara.embeddings.input.RayEmbedding"},
+        "fourier": {"_target_": "lara.embeddings.input.FourierEmbedding", "num_bands": 4}}}
+    with pytest.raises(ValueError, match=r"input_emb.parts names \['raysx'\], which are not options of conf/input_emb/"):
+        upgraded_config({"input_emb": {"parts": ["raysx"]}})
+
+
 def test_atomic_json_leaves_no_temporary_file(tmp_path):
     write_json(tmp_path / "a.json", {"x": tmp_path})
     assert read_json(tmp_path / "a.json") == {"x": str(tmp_path)}

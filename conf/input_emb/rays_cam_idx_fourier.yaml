@@ -1,7 +1,10 @@
-# Table 2 row "rays + cam idx + Fourier": a composition, not a new class.
+# Table 2 row "rays + cam idx + Fourier": a composition, not a new class. Each part is that option's
+# own config (conf/input_emb/<name>.yaml) under `parts.<name>`, so `input_emb.parts.fourier.num_bands=10`
+# changes one; the embeddings are concatenated along channels in this order.
+defaults:
+  - rays@parts.rays
+  - cam_idx@parts.cam_idx
+  - fourier@parts.fourier
+  - _self_
+
 _target_: lara.embeddings.input.CompositeEmbedding
-parts: [rays, cam_idx, fourier]
-options:
-  cam_idx:
-    init_std: ${oc.select:learned_embedding_init_std,1.0}  # train.yaml: learned_embedding_init_std
-  fourier: {num_bands: 25}

@@ -328,10 +328,12 @@ def _check_model(p: Problems, grid_shape) -> None:
     p.boolean("azimuth_bias.learned")
     p.integer("azimuth_bias.fade_steps", 0, why=" (0: no fade)")
     p.integer("encoder.out_channels", 1)
-    # Embedding sizes, where the chosen embedding has them (a composite passes `options` to its parts).
-    options = p.get("input_emb.options")
-    nodes = ["input_emb", "query"] + ([f"input_emb.options.{k}" for k in options] if isinstance(options, DictConfig)
-                                      else [])
+    # Embedding sizes, where the chosen embedding has them (a composite's in each of its parts).
+    parts = p.get("input_emb.parts")
+    if parts is not _ABSENT and not isinstance(parts, DictConfig):
+        p.add("input_emb.parts", parts, "must map each part's name to its config, e.g. "
+              "+input_emb@input_emb.parts.rays=rays (conf/input_emb/cam_idx_fourier.yaml)")
+    nodes = ["input_emb", "query"] + ([f"input_emb.parts.{k}" for k in parts] if isinstance(parts, DictConfig) else [])
     for node in nodes:
         p.integer(f"{node}.num_bands", 0)
         p.number(f"{node}.max_freq", 0, above=True, optional=True, why=" (null: the Nyquist frequency)")

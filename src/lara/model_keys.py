@@ -29,6 +29,13 @@ def model_options() -> list[str]:
     return sorted(p.stem for p in (CONF_DIR / "model").glob("*.yaml"))
 
 
+@lru_cache(maxsize=None)
+def option_targets(group: str) -> dict[str, str]:
+    """{option: the class its file builds} of a config group (conf/<group>/<option>.yaml): the one
+    registry of a group's options, e.g. option_targets("input_emb")["rays"]."""
+    return {p.stem: str(OmegaConf.load(p).get("_target_")) for p in sorted((CONF_DIR / group).glob("*.yaml"))}
+
+
 def model_target(cfg) -> str:
     """The model class a config builds (a config saved before the model group builds LaRa)."""
     target = OmegaConf.select(cfg, "model._target_", default=None) if isinstance(cfg, DictConfig) else \

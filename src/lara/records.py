@@ -27,7 +27,7 @@ from lightning_utilities.core.rank_zero import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
 from lara.atomic import write_json
-from lara.model_keys import LARA_TARGET, model_target, without_lara_keys
+from lara.model_keys import LARA_TARGET, model_target, option_targets, without_lara_keys
 
 STATUSES = ("running", "ok", "capped", "interrupted", "failed")
 # Statuses of a run that trained to its end (capped: to its time limit) and has results.
@@ -128,10 +128,43 @@ def flat_config(container: dict) -> dict:
 
 
 def upgraded(flat: dict) -> dict:
-    """A flat config as it reads with today's key names: RENAMED_KEYS renamed, and the keys of
-    IMPLICIT_VALUES it does not hold added with their implicit values (records made before them)."""
+    """A flat config as it reads with today's key names: RENAMED_KEYS renamed, a composite input
+    embedding's parts as config nodes (composite_parts), and the keys of IMPLICIT_VALUES it does
+    not hold added with their implicit values (records made before them)."""
     renamed = {RENAMED_KEYS.get(k, k): v for k, v in flat.items()}
+    names = renamed.get("input_emb.parts")
+    if isinstance(names, (list, tuple)):
+        prefix = "input_emb.options."
+        options = {}
+        for key, value in renamed.items():
+            if key.startswith(prefix):
+                name, _, option = key[len(prefix):].partition(".")
+                options.setdefault(name, {})[option] = value
+        renamed = {k: v for k, v in renamed.items() if k != "input_emb.parts" and not k.startswith(prefix)}
+        renamed.update(flat_config({"input_emb": {"parts": composite_parts(names, options)}}))
     return {**IMPLICIT_VALUES, **renamed}
+
+
+def composite_parts(names, options: dict | None = None) -> dict:
+    """A composite input embedding saved with its parts as names (`parts: [rays, fourier]`,
+    `options: {fourier: {num_bands: 4}}`) -> its parts as today's config holds them, each that
+    option's class and the options it was given: {rays: {_target_: ...}, fourier: {_target_: ..., num_bands: 4}}."""
+    targets = option_targets("input_emb")
+    unknown = [n for n in names if n not in targets]
+    if unknown:
+        raise ValueError(f"input_emb.parts names {unknown}, which are not options of conf/input_emb/ "
+                         f"({', '.join(targets)})")
+    return {name: {"_target_": targets[name], **dict((options or {}).get(name) or {})} for name in names}
+
+
+def upgraded_config(cfg: dict) -> dict:
+    """A nested config (a checkpoint's `lara_config`) as it reads today: see upgraded() for a flat one."""
+    emb = cfg.get("input_emb")
+    if not isinstance(emb, dict) or not isinstance(emb.get("parts"), (list, tuple)):
+        return cfg
+    emb = {k: v for k, v in emb.items() if k != "options"}
+    emb["parts"] = composite_parts(cfg["input_emb"]["parts"], cfg["input_emb"].get("options"))
+    return {**cfg, "input_emb": emb}
 
 
 def config_changes(recorded: dict, current: dict) -> list[str]:

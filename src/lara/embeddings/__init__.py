@@ -1,7 +1,6 @@
 """Geometric embeddings: camera-side inputs (input.py) and BEV queries (query.py)."""
 
 from lara.embeddings.input import (
-    INPUT_EMBEDDINGS,
     CameraIndexEmbedding,
     CompositeEmbedding,
     FourierEmbedding,
@@ -12,7 +11,6 @@ from lara.embeddings.input import (
 from lara.embeddings.query import CoordsQuery, CoordsRadialQuery, FourierQuery, LearnedQuery
 
 __all__ = [
-    "INPUT_EMBEDDINGS",
     "CameraIndexEmbedding",
     "CompositeEmbedding",
     "CoordsQuery",

@@ -186,41 +186,24 @@ class PetrEmbedding(InputEmbedding):
         return points.flatten(-2)
 
 
-# The parts a CompositeEmbedding names: each key is also the conf/input_emb/ option that builds
-# that class alone (tests/test_embeddings.py checks both ways).
-INPUT_EMBEDDINGS: dict[str, type[InputEmbedding]] = {
-    "rays": RayEmbedding,
-    "plucker": PluckerEmbedding,
-    "cam_idx": CameraIndexEmbedding,
-    "fourier": FourierEmbedding,
-    "petr": PetrEmbedding,
-}
-
-
 class CompositeEmbedding(InputEmbedding):
-    """Concatenation of several embeddings along channels, e.g. parts=["rays", "cam_idx", "fourier"].
+    """Several embeddings concatenated along channels, in the order given, e.g.
+    parts={"rays": RayEmbedding(6), "cam_idx": CameraIndexEmbedding(6), "fourier": FourierEmbedding(6)}.
 
-    options: {name: {kwargs}} passed to that part's constructor.
+    Its config (conf/input_emb/rays_cam_idx_fourier.yaml) holds each part as that option's own
+    config under `parts.<name>`; lara.training.build builds the parts, then this.
     """
 
-    def __init__(
-        self,
-        parts: Sequence[str],
-        num_cameras: int | None = None,
-        options: Mapping[str, Mapping] | None = None,
-    ):
+    def __init__(self, parts: Mapping[str, InputEmbedding], num_cameras: int | None = None):
         super().__init__(num_cameras)
-        parts = list(parts)
-        options = dict(options or {})
         if not parts:
-            raise ValueError("input_emb.parts is empty: name at least one of " + ", ".join(INPUT_EMBEDDINGS))
-        unknown = [p for p in parts if p not in INPUT_EMBEDDINGS] + [o for o in options if o not in parts]
-        if unknown:
-            raise ValueError(f"input_emb.parts/options: unknown or unused names {unknown}; known: {list(INPUT_EMBEDDINGS)}")
-        self.names = parts
-        self.parts = nn.ModuleList(
-            INPUT_EMBEDDINGS[name](num_cameras=num_cameras, **dict(options.get(name, {}))) for name in parts
-        )
+            raise ValueError("input_emb.parts is empty: add at least one, e.g. +input_emb@input_emb.parts.rays=rays")
+        for name, part in parts.items():
+            if not isinstance(part, InputEmbedding):
+                raise TypeError(f"input_emb.parts.{name} built a {type(part).__name__}, not a "
+                                "lara.embeddings.input.InputEmbedding")
+        self.names = list(parts)
+        self.parts = nn.ModuleList(parts.values())  # [part i] -> state-dict keys parts.<i>.*
         self.out_dim = sum(p.out_dim for p in self.parts)
 
     def embed(self, intrinsics, cam_to_ego, feat_hw, stride, offset):

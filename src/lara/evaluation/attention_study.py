@@ -37,7 +37,7 @@ from lara.evaluation.attention_metrics import (
     polar_figure,
 )
 from lara.analysis.paper import PAPER_MSE_ON_OVERLAPS
-from lara.embeddings.input import INPUT_EMBEDDINGS
+from lara.model_keys import option_targets
 from lara.model.lara import LaRa
 from lara.evaluation.evaluate_checkpoint import checkpoint_config, load_weights
 from lara.training.build import build_datamodule, build_module
@@ -75,8 +75,8 @@ def input_embedding_name(run_cfg, choices: dict) -> str:
     emb = run_cfg.input_emb
     if emb.get("parts"):
         return "_".join(emb.parts)
-    target = str(emb._target_).rsplit(".", 1)[-1]
-    return next((name for name, cls in INPUT_EMBEDDINGS.items() if cls.__name__ == target), target)
+    target = str(emb._target_)
+    return next((name for name, t in option_targets("input_emb").items() if t == target), target.rsplit(".", 1)[-1])
 
 
 def checkpoint_input_embedding(ckpt_path) -> str:

@@ -15,7 +15,7 @@ from lara.training.build import build_datamodule, build_module, build_trainer
 from lara.training.callbacks import BevExampleImages
 from lara.training.checkpoints import load_checkpoint
 from lara.hydra_context import hydra_context
-from lara.records import EvalRecord
+from lara.records import EvalRecord, upgraded_config
 from lara.run_summary import print_summary
 
 
@@ -28,7 +28,7 @@ def checkpoint_config(ckpt_path, ckpt: dict, *, data=None, grid=None, data_updat
     train_cfg = ckpt.get("lara_config")
     if not train_cfg:
         raise ConfigError(f"ckpt_path: {ckpt_path} has no lara_config (not written by src/train.py)")
-    run_cfg = OmegaConf.create(train_cfg)
+    run_cfg = OmegaConf.create(upgraded_config(dict(train_cfg)))  # saved by an older version: today's keys
     if run_cfg.get("encoder_pretraining") is not None:
         # The checkpoint holds the trained encoder: the pretraining cache it started from is not needed.
         run_cfg.encoder_pretraining = None
@@ -117,7 +117,7 @@ def evaluate(cfg: DictConfig) -> EvalRecord:
     drop, noise = list(cfg.eval.drop_cameras), float(cfg.eval.extrinsic_noise_deg)
     start = time.time()
     ckpt_path, ckpt = load_checkpoint(cfg.ckpt_path)
-    check_eval_overrides(cfg, ckpt.get("lara_config") or {})
+    check_eval_overrides(cfg, upgraded_config(dict(ckpt.get("lara_config") or {})))
     values = evaluate_checkpoint(
         ckpt_path,
         checkpoint=ckpt,

@@ -61,7 +61,7 @@ def build_model(cfg: DictConfig, *, num_cameras: int, grid: BevGrid, num_outputs
                            "checkpoint": str(find_checkpoint(cfg.encoder, cfg.encoder_pretraining))}
         parts = {"encoder": instantiate(encoder_cfg)}
         if model_target(cfg) == LARA_TARGET:
-            parts["input_embedding"] = instantiate(cfg.input_emb, num_cameras=num_cameras)
+            parts["input_embedding"] = build_input_embedding(cfg.input_emb, num_cameras)
             parts["query_embedding"] = instantiate(
                 cfg.query, grid_shape=query_grid_shape(grid.shape, int(cfg.model.query_downsample)))
             for group, key, base in (("input_emb", "input_embedding", InputEmbedding),
@@ -77,6 +77,17 @@ def build_model(cfg: DictConfig, *, num_cameras: int, grid: BevGrid, num_outputs
         if message == str(e):
             raise
         raise ValueError(message) from e
+
+
+def build_input_embedding(node, num_cameras: int):
+    """The input embedding of an `input_emb` node; a composite's `parts.<name>` nodes (each an
+    option's own config) are built first, for the same rig, and given to it as modules."""
+    node = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
+    if node.get("parts") is None:
+        return instantiate(node, num_cameras=num_cameras)
+    parts = {name: build_input_embedding(part, num_cameras) for name, part in node.pop("parts").items()}
+    # Partial, then called: the built parts reach the constructor as they are.
+    return instantiate(node, _partial_=True)(parts=parts, num_cameras=num_cameras)
 
 
 def with_model_node(cfg: DictConfig) -> DictConfig:
