@@ -82,6 +82,7 @@ REFUSED = [
     ("data.seed=1.5", "data.seed=1.5: must be an integer in [0, 4294967295]"),
     ("max_minutes=-3", "max_minutes=-3: must be a finite number > 0, or null (null: no time limit)"),
     ("callbacks.bev_examples.every_n_val=0", "callbacks.bev_examples.every_n_val=0: must be an integer >= 1"),
+    ("+callbacks.image_every_n_val=3", "callbacks.image_every_n_val=3: renamed: set callbacks.bev_examples.every_n_val"),
     ("metrics.distance_bands=[[5,0]]", "metrics.distance_bands[0]=[5, 0]: must be a list of [lo, hi] pairs"),
     ("metrics.distance_bands=[[-1,5]]", "metrics.distance_bands[0]=[-1, 5]: must be a list of [lo, hi] pairs"),
     ("metrics.distance_bands=[[0,10,20]]", "metrics.distance_bands[0]=[0, 10, 20]: must be a list of [lo, hi]"),

@@ -23,7 +23,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from lara.model_keys import LARA_TARGET, model_target
 from lara.paths import CONF_DIR
-from lara.records import LOGGING_CALLBACKS
+from lara.records import LOGGING_CALLBACKS, RENAMED_KEYS
 
 # Lightning's seed_everything accepts numpy's uint32 seeds only.
 MAX_SEED = 2**32 - 1
@@ -435,8 +435,10 @@ def _check_callbacks(p: Problems) -> None:
     if not isinstance(nodes, DictConfig):
         return
     for name in nodes:
-        if name not in LOGGING_CALLBACKS and name != "extra":
-            p.add(f"callbacks.{name}", "(a callback)", f"not a callback of this config (valid: "
+        if f"callbacks.{name}" in RENAMED_KEYS:
+            p.add(f"callbacks.{name}", nodes[name], f"renamed: set {RENAMED_KEYS[f'callbacks.{name}']}")
+        elif name not in LOGGING_CALLBACKS and name != "extra":
+            p.add(f"callbacks.{name}", nodes[name], f"not a callback of this config (valid: "
                   f"{', '.join(LOGGING_CALLBACKS)}, extra); add your own as callbacks.extra.{name}")
     p.integer("callbacks.bev_examples.every_n_val", 1)
 
