@@ -44,6 +44,8 @@ REFUSED = [
     ("input_emb=fourier input_emb.num_bands=-1", "input_emb.num_bands=-1: must be an integer >= 0"),
     ("input_emb=petr input_emb.num_depths=0", "input_emb.num_depths=0: must be an integer >= 1"),
     ("input_emb=petr input_emb.depth_max=0.5", "input_emb.depth_max=0.5: must be > input_emb.depth_min=1.0"),
+    ("input_emb=cam_idx_fourier +input_emb.options.fourier.num_bands=4",
+     "input_emb.options={'fourier': {'num_bands': 4}}: a part's options are its own keys now: set input_emb.parts.<name>"),
     ("input_emb=cam_idx_fourier input_emb.parts.fourier.num_bands=-2",
      "input_emb.parts.fourier.num_bands=-2: must be an integer >= 0"),
     ("query=learned query.dim=0", "query.dim=0: must be an integer >= 1"),

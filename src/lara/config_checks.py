@@ -333,6 +333,9 @@ def _check_model(p: Problems, grid_shape) -> None:
     if parts is not _ABSENT and not isinstance(parts, DictConfig):
         p.add("input_emb.parts", parts, "must map each part's name to its config, e.g. "
               "+input_emb@input_emb.parts.rays=rays (conf/input_emb/cam_idx_fourier.yaml)")
+    if p.get("input_emb.options") is not _ABSENT:  # how a composite took its parts' options before
+        p.add("input_emb.options", p.get("input_emb.options"), "a part's options are its own keys now: set "
+              "input_emb.parts.<name>.<key>, e.g. input_emb.parts.fourier.num_bands")
     nodes = ["input_emb", "query"] + ([f"input_emb.parts.{k}" for k in parts] if isinstance(parts, DictConfig) else [])
     for node in nodes:
         p.integer(f"{node}.num_bands", 0)
