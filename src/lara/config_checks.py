@@ -333,8 +333,9 @@ def _check_model(p: Problems, grid_shape) -> None:
     if parts is not _ABSENT and not isinstance(parts, DictConfig):
         p.add("input_emb.parts", parts, "must map each part's name to its config, e.g. "
               "+input_emb@input_emb.parts.rays=rays (conf/input_emb/cam_idx_fourier.yaml)")
-    if p.get("input_emb.options") is not _ABSENT:  # how a composite took its parts' options before
-        p.add("input_emb.options", p.get("input_emb.options"), "a part's options are its own keys now: set "
+    old_options = p.get("input_emb.options")  # how a composite took its parts' options before
+    if old_options is not _ABSENT:
+        p.add("input_emb.options", old_options, "a part's options are its own keys now: set "
               "input_emb.parts.<name>.<key>, e.g. input_emb.parts.fourier.num_bands")
     nodes = ["input_emb", "query"] + ([f"input_emb.parts.{k}" for k in parts] if isinstance(parts, DictConfig) else [])
     for node in nodes:
@@ -438,12 +439,20 @@ def _check_callbacks(p: Problems) -> None:
     if not isinstance(nodes, DictConfig):
         return
     for name in nodes:
-        if f"callbacks.{name}" in RENAMED_KEYS:
-            p.add(f"callbacks.{name}", nodes[name], f"renamed: set {RENAMED_KEYS[f'callbacks.{name}']}")
-        elif name not in LOGGING_CALLBACKS and name != "extra":
-            p.add(f"callbacks.{name}", nodes[name], f"not a callback of this config (valid: "
-                  f"{', '.join(LOGGING_CALLBACKS)}, extra); add your own as callbacks.extra.{name}")
+        problem = callback_name_problem(name)
+        if problem:
+            p.add(f"callbacks.{name}", nodes[name], problem)
     p.integer("callbacks.bev_examples.every_n_val", 1)
+
+
+def callback_name_problem(name: str) -> str | None:
+    """What is wrong with `callbacks.<name>`, or None for a logging callback or `extra`."""
+    if f"callbacks.{name}" in RENAMED_KEYS:
+        return f"renamed: set {RENAMED_KEYS[f'callbacks.{name}']}"
+    if name not in LOGGING_CALLBACKS and name != "extra":
+        return (f"not a callback of this config (valid: {', '.join(LOGGING_CALLBACKS)}, extra); "
+                f"add your own as callbacks.extra.{name}")
+    return None
 
 
 def _check_distance_bands(p: Problems) -> None:

@@ -33,6 +33,13 @@ STATUSES = ("running", "ok", "capped", "interrupted", "failed")
 # Statuses of a run that trained to its end (capped: to its time limit) and has results.
 FINISHED = ("ok", "capped")
 
+# conf/train.yaml `callbacks.<name>` -> the class its `_target_` must build (or a subclass). They
+# only log, so they are result-neutral; a callback that may change training goes in `callbacks.extra`.
+LOGGING_CALLBACKS = {
+    "bev_examples": "lara.training.callbacks.BevExampleImages",
+    "best_summary": "lara.training.callbacks.BestValSummary",
+    "learning_rate": "lightning.pytorch.callbacks.LearningRateMonitor",
+}
 # Config (and override) keys that cannot change a run's result. They are not part of the config
 # that decides whether a finished sweep point is still finished (result_config), and not ablation
 # factors of a sweep report (lara.analysis.runs.swept_keys). A key also covers its sub-keys
@@ -42,17 +49,10 @@ RESULT_NEUTRAL_KEYS = (
     "name", "sweep_name", "sweep", "launcher", "hydra", "logger", "trainer.enable_progress_bar",
     "data.cache_dir", "data.dataroot", "data.render_processes", "data.num_workers",
     "resume_finished", "existing_run", "max_minutes", "memory_limit_gib",
-    # The logging callbacks (LOGGING_CALLBACKS below), and the old name of one (RENAMED_KEYS) that
-    # records made before it hold. `callbacks.extra` is not neutral: an early stop is not.
-    "callbacks.bev_examples", "callbacks.best_summary", "callbacks.learning_rate", "callbacks.image_every_n_val",
+    # The logging callbacks, and the old name of one (RENAMED_KEYS) that records made before it
+    # hold. `callbacks.extra` is not neutral: an early stop is not.
+    *(f"callbacks.{name}" for name in LOGGING_CALLBACKS), "callbacks.image_every_n_val",
 )
-# conf/train.yaml `callbacks.<name>` -> the class its `_target_` must build (or a subclass). They
-# only log, so they are result-neutral; a callback that may change training goes in `callbacks.extra`.
-LOGGING_CALLBACKS = {
-    "bev_examples": "lara.training.callbacks.BevExampleImages",
-    "best_summary": "lara.training.callbacks.BestValSummary",
-    "learning_rate": "lightning.pytorch.callbacks.LearningRateMonitor",
-}
 # The value a key had before the config held it: a record without it compares equal to that value.
 IMPLICIT_VALUES = {
     "trainer._target_": "lightning.Trainer",

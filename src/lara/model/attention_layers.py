@@ -98,10 +98,6 @@ class LogitScale(nn.Module):
         return q * self.log_logit_scale.exp().to(q.dtype)
 
 
-# The parameter names of the query scales before they were parts of their own (checkpoints hold them).
-_OLD_SCALE_NAMES = {PerQueryTemperature: "log_temperature", LogitScale: "log_logit_scale"}
-
-
 class MultiHeadAttention(nn.Module):
     """Attention of queries [B, Lq, query_dim] over a context [B, Lk, context_dim].
 
@@ -162,11 +158,12 @@ class MultiHeadAttention(nn.Module):
 
 def _load_old_scale_names(module, state_dict, prefix, *args):
     """A checkpoint saved when the scales were MultiHeadAttention's own parameters
-    (`attn.log_temperature`) loads into the parts (`attn.query_scales.0.log_temperature`)."""
+    (`attn.log_temperature`) loads into the parts (`attn.query_scales.0.log_temperature`): each
+    part's parameter kept the name it had there."""
     for i, scale in enumerate(module.query_scales):
-        name = _OLD_SCALE_NAMES.get(type(scale))
-        if name is not None and prefix + name in state_dict:
-            state_dict[f"{prefix}query_scales.{i}.{name}"] = state_dict.pop(prefix + name)
+        for name, _ in scale.named_parameters():
+            if prefix + name in state_dict:
+                state_dict[f"{prefix}query_scales.{i}.{name}"] = state_dict.pop(prefix + name)
 
 
 class FeedForward(nn.Module):

@@ -25,6 +25,7 @@ from hydra.utils import get_class, instantiate
 from lightning.pytorch.callbacks import LearningRateMonitor
 from lightning.pytorch.loggers import WandbLogger
 
+from lara.config_checks import callback_name_problem
 from lara.data.batch import denormalise_image
 from lara.records import BEST_PREFIX, IMAGE_KEY, LOGGING_CALLBACKS, MASKS_KEY
 from lara.training.metrics import count_iou
@@ -46,10 +47,10 @@ def logging_callbacks(cfg) -> list[L.Callback]:
     (azimuth_bias.fade_steps > 0) is part of LaRa's training, not a choice, so it is added here.
     """
     nodes = cfg.callbacks or {}
-    unknown = sorted(set(nodes) - set(LOGGING_CALLBACKS) - {"extra"})
-    if unknown:  # config_checks refuses it first; this guards the callers that skip those checks
-        raise ValueError(f"callbacks.{unknown[0]}: not a callback of this config (valid: "
-                         f"{', '.join(LOGGING_CALLBACKS)}, extra); add your own as callbacks.extra.{unknown[0]}")
+    for name in sorted(nodes):  # config_checks refuses these first; this guards callers that skip its checks
+        problem = callback_name_problem(name)
+        if problem:
+            raise ValueError(f"callbacks.{name}: {problem}")
     callbacks = []
     for name, expected in LOGGING_CALLBACKS.items():
         node = nodes.get(name)
