@@ -5,7 +5,7 @@
     python benchmarks/profile_step.py --threads 2 model=lift_splat --experiment lift_splat_setting2_vis0
 
 One process, random weights and inputs (the config composed from conf/ as training composes it).
-Printed: the GFLOP/s of a large fp32 matmul measured in the same run; the FLOPs of one train step
+Printed: the GFLOP/s of a large fp32 matmul measured in the same run (before and after the steps); the FLOPs of one train step
 (forward + backward, counted by torch's FlopCounterMode); then per top-level module (each call
 replayed alone, forward + backward) its seconds, share of the step, GFLOPs and the rate it
 reaches, and the optimiser step. The last line compares the step with its FLOPs at the matmul rate: a
@@ -104,10 +104,9 @@ def main(argv=None) -> int:
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
 
-    rate = matmul_gflops()
+    rate_before = matmul_gflops()
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, {args.experiment} {args.overrides}, "
           f"batch {args.batch} x {cameras} x {list(cfg.data.image_size)}, grid {list(grid.shape)}")
-    print(f"matmul 2048^3 fp32: {rate:.1f} GFLOP/s")
 
     counter = FlopCounterMode(display=False, custom_mapping=FLOP_FORMULAS)
     with counter:
@@ -150,6 +149,11 @@ def main(argv=None) -> int:
     opt = statistics.median(optim)
     print(f"| optimiser (AdamW step) | {opt:.3f} | {100 * opt / step:.0f} % | | |")
     print(f"| rest (loss, glue) | {max(0.0, step - opt - sum(seconds.values())):.3f} | | | |")
+    # Measured again at the end: on a shared machine the rate moves (100-160 GFLOP/s at 2 threads within
+    # minutes here); the bound takes the higher, what the machine was seen to do.
+    rate_after = matmul_gflops()
+    rate = max(rate_before, rate_after)
+    print(f"matmul 2048^3 fp32: {rate_before:.1f} GFLOP/s before the steps, {rate_after:.1f} after (the bound takes the higher)")
     bound = total_flops / 1e9 / rate
     print(f"step / (FLOPs at the matmul rate) = {step:.3f} / {bound:.3f} s = {step / bound:.2f}x")
     return 0

@@ -60,7 +60,7 @@ def test_the_step_profile_names_each_module_its_flops_and_the_matmul_bound(capsy
     spec.loader.exec_module(module)
     assert module.main(["--experiment", "tiny", "--threads", "1", "--steps", "1"]) == 0
     out = capsys.readouterr().out
-    assert re.search(r"^matmul 2048\^3 fp32: [\d.]+ GFLOP/s$", out, flags=re.M)
+    assert re.search(r"^matmul 2048\^3 fp32: [\d.]+ GFLOP/s before the steps, [\d.]+ after \(the bound takes the higher\)$", out, flags=re.M)
     for name in ("encoder", "encoder_block", "self_blocks", "decoder_block", "bev_cnn", "optimiser"):
         assert re.search(rf"^\| {name}\b", out, flags=re.M), name
     flops = float(re.search(r"FLOPs ([\d.]+) G", out).group(1))

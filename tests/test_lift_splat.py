@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from helpers import conv_layouts
 from lara.data.simscenes.rig import rig_cameras, rig_specs
 from lara.geometry import BevGrid, camera_rotation, project_points, rigid_transform, rotation_z
 from lara.model.image_encoder import ImageEncoder
@@ -170,6 +171,13 @@ def test_forward_gives_t_logits_on_the_grid(grid):
     logits = model(*nuscenes_batch())
     assert logits.shape == (2, 2, *grid.shape)
     assert torch.isfinite(logits).all()
+
+
+def test_the_encoder_runs_nhwc_and_the_bev_cnn_keeps_its_own_layout():
+    model = tiny_lift_splat(bev_width=64)  # the paper's width: NCHW on the CPU (lara.model.bev_cnn)
+    assert conv_layouts(model.encoder) == {"nhwc"} and conv_layouts(model.bev_cnn) == {"nchw"}
+    assert conv_layouts(tiny_lift_splat().bev_cnn) == {"nhwc"}
+    assert model(*nuscenes_batch()).shape == (2, 2, *SETTING1_LIKE.shape)
 
 
 def test_the_splatted_map_is_not_empty_for_the_nuscenes_rig():

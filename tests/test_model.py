@@ -7,6 +7,7 @@ import timm
 import torch
 import torch.nn.functional as F
 
+from helpers import conv_layouts
 from lara.embeddings.input import CameraIndexEmbedding, RayEmbedding
 from lara.embeddings.query import CoordsRadialQuery
 from lara.geometry import BevGrid, camera_rotation, rigid_transform
@@ -217,6 +218,36 @@ def test_bev_cnn_default_is_lift_splat_resnet18():
         ours = [tuple(p.shape) for p in getattr(cnn, name).parameters()]
         assert ours == [tuple(p.shape) for p in getattr(resnet, name).parameters()]
     assert cnn.stem[0].in_channels == 256 and cnn.head[-1].out_channels == 1
+
+
+def test_the_bev_cnn_runs_nchw_on_the_cpu_from_width_64_and_nhwc_below():
+    wide, narrow = BevDecoderCNN(in_channels=16, width=64), BevDecoderCNN(in_channels=16, width=16)
+    assert conv_layouts(wide) == {"nchw"} and conv_layouts(narrow) == {"nhwc"}
+    # Inside LaRa and Lift-Splat too: their encoders go NHWC, their BEV CNNs keep the choice.
+    model = tiny_lara(bev_cnn_width=64)
+    assert conv_layouts(model.bev_cnn) == {"nchw"} and conv_layouts(model.encoder) == {"nhwc"}
+    assert conv_layouts(tiny_lara(bev_cnn_width=8).bev_cnn) == {"nhwc"}
+
+
+def test_the_bev_cnn_gives_the_same_logits_and_gradients_in_either_layout():
+    torch.manual_seed(0)
+    cnn = BevDecoderCNN(in_channels=16, num_outputs=2, width=64).eval()  # eval: BN statistics do not move
+    other = BevDecoderCNN(in_channels=16, num_outputs=2, width=64).eval()
+    other.load_state_dict(cnn.state_dict())
+    other.channels_last_on_cpu = True
+    other.to(memory_format=torch.channels_last)
+    assert conv_layouts(other) == {"nhwc"}
+    x = torch.randn(2, 16, 24, 20)
+    outs = []
+    for module in (cnn, other):
+        out = module(x)
+        out.square().sum().backward()
+        outs.append((out, module.stem[0].weight.grad))
+    torch.testing.assert_close(outs[0][0], outs[1][0], rtol=1e-4, atol=1e-5)
+    # The weight gradient sums over every cell in another order: equal up to float32 rounding, measured
+    # against the gradient's norm (single elements near 0 differ by more, relatively).
+    (grad, other_grad) = outs[0][1], outs[1][1]
+    assert (grad - other_grad).norm() <= 1e-5 * grad.norm()
 
 
 # ----------------------------------------------------------------------------- LaRa

@@ -21,6 +21,15 @@ def _upsample(x: torch.Tensor, size) -> torch.Tensor:
     return F.interpolate(x, size=size, mode="bilinear", align_corners=True)
 
 
+# The memory layout of the convolutions, by width, measured on the 2-core CPU (oneDNN; forward +
+# backward of this module, 2 threads, benchmarks/profile_step.py for the whole step): at width 64
+# (the paper's and Lift-Splat's) NCHW takes 2.05-2.19 s at 200 x 200 where NHWC takes 2.94-3.10 s,
+# because oneDNN's NHWC weight gradient of the wide 3 x 3 convolutions is slow; at widths 16 and 32
+# (the CPU twins) NHWC is as fast or a little faster, and 19 % faster for the CPU demo's whole step.
+# On CUDA always NHWC (cuDNN's layout for bf16 tensor cores).
+CHANNELS_LAST_BELOW_WIDTH = 64
+
+
 class BevDecoderCNN(nn.Module):
     """[B, in_channels, X, Y] -> [B, num_outputs, X, Y] logits."""
 
@@ -49,6 +58,9 @@ class BevDecoderCNN(nn.Module):
             nn.Conv2d(2 * w, num_outputs, 1),
         )
         self._init_weights()
+        self.channels_last_on_cpu = w < CHANNELS_LAST_BELOW_WIDTH
+        if self.channels_last_on_cpu:
+            self.to(memory_format=torch.channels_last)  # only 4-D conv weights change layout; state dicts load either way
         if output_prior is not None:
             # RetinaNet's prior init (Lin et al. 2017): the last conv's weights N(0, 0.01) and its bias
             # at the logit of the positive class's share, so every cell starts near that probability:
@@ -73,6 +85,10 @@ class BevDecoderCNN(nn.Module):
                 m.zero_init_last()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # A convolution runs NHWC when its input or its weight is NHWC, so NCHW needs both (the weights
+        # are set in __init__); on CUDA, NCHW weights are converted for each call, a small copy.
+        nhwc = x.is_cuda or self.channels_last_on_cpu
+        x = x.contiguous(memory_format=torch.channels_last if nhwc else torch.contiguous_format)
         size = x.shape[-2:]
         x1 = self.layer1(self.stem(x))  # [B, w, X/2, Y/2]
         x3 = self.layer3(self.layer2(x1))  # [B, 4w, X/8, Y/8]

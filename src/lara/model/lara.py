@@ -157,11 +157,11 @@ class LaRa(BevModel):
             )
         self.register_load_state_dict_pre_hook(load_old_prior_keys)  # checkpoints with the prior's old keys
 
-        # Both CNNs run channels-last (NHWC): measured on the 2-core CPU with the demo sizes, the
-        # BEV CNN's forward + backward takes 0.087 s instead of 0.145 s and the image encoder's
-        # 0.049 s instead of 0.066 s (oneDNN), and cuDNN prefers NHWC for bf16 convolutions too.
-        # Only the 4-D conv weights change layout; state dicts load either way.
-        self.to(memory_format=torch.channels_last)
+        # The image encoder runs channels-last (NHWC): measured on the 2-core CPU with the demo sizes,
+        # its forward + backward takes 0.049 s instead of 0.066 s (oneDNN), and cuDNN prefers NHWC for
+        # bf16 convolutions too. Only the 4-D conv weights change layout; state dicts load either way.
+        # The BEV CNN chooses its own layout (lara.model.bev_cnn).
+        self.encoder.to(memory_format=torch.channels_last)
 
     # ------------------------------------------------------------------ forward
 

@@ -154,8 +154,10 @@ class LiftSplat(BevModel):
         self.bev_cnn = BevDecoderCNN(
             in_channels=self.context_channels, num_outputs=num_outputs, width=int(bev_width), output_prior=output_prior
         )
-        # Both CNNs run channels-last, as in LaRa (lara.model.lara measures why).
-        self.to(memory_format=torch.channels_last)
+        # The image encoder runs channels-last, as in LaRa (lara.model.lara measures why); the BEV CNN
+        # chooses its own layout (lara.model.bev_cnn).
+        self.encoder.to(memory_format=torch.channels_last)
+        self.depthnet.to(memory_format=torch.channels_last)
 
     # ------------------------------------------------------------------ forward
 
@@ -176,4 +178,4 @@ class LiftSplat(BevModel):
         bev = splat(
             points.reshape(b, c * d * h * w, 3), lifted.reshape(b, c * d * h * w, -1), self.grid, self.z_bounds
         )  # [B, Cc, X, Y]
-        return self.bev_cnn(bev.contiguous(memory_format=torch.channels_last))  # [B, T, X, Y]
+        return self.bev_cnn(bev)  # [B, T, X, Y]
