@@ -25,7 +25,7 @@ def _upsample(x: torch.Tensor, size) -> torch.Tensor:
 # backward of this module, 2 threads, benchmarks/profile_step.py for the whole step): at width 64
 # (the paper's and Lift-Splat's) NCHW takes 2.05-2.19 s at 200 x 200 where NHWC takes 2.94-3.10 s,
 # because oneDNN's NHWC weight gradient of the wide 3 x 3 convolutions is slow; at widths 16 and 32
-# (the CPU twins) NHWC is as fast or a little faster, and 19 % faster for the CPU demo's whole step.
+# (the CPU twins) NHWC is as fast or a little faster, and NCHW makes the CPU demo's whole step 19 % slower.
 # On CUDA always NHWC (cuDNN's layout for bf16 tensor cores).
 CHANNELS_LAST_BELOW_WIDTH = 64
 
