@@ -149,7 +149,7 @@ def main(argv=None) -> int:
     opt = statistics.median(optim)
     print(f"| optimiser (AdamW step) | {opt:.3f} | {100 * opt / step:.0f} % | | |")
     print(f"| rest (loss, glue) | {max(0.0, step - opt - sum(seconds.values())):.3f} | | | |")
-    # Measured again at the end: on a shared machine the rate moves (100-160 GFLOP/s at 2 threads within
+    # Measured again at the end: on a shared machine the rate moves (80-177 GFLOP/s at 2 threads within
     # minutes here); the bound takes the higher, what the machine was seen to do.
     rate_after = matmul_gflops()
     rate = max(rate_before, rate_after)
