@@ -13,7 +13,8 @@ defaults:
   - _self_
   - conventions: current   # current | v1 (the conventions the CPU tables in docs/results/ were measured with)
   - trainability: azimuth_std  # what makes the model trainable, as changes to the paper's values above: paper | init_std
-                               # | residual | azimuth | azimuth_std | all | the geometry-free candidates (docs/trainability.md)
+                               # | residual | azimuth | azimuth_std | all | the geometry-free candidates and
+                               # pretrained_residual, the geometry-free recipe whose seeds agree (docs/trainability.md)
   - experiment: null
   - sweep: null
   - optim_recipe: null     # official_code: the official code's later AdamW 1e-3, weight decay 1e-5, StepLR(20, 0.1)

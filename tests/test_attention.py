@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 from helpers import REPO, compose, run_cli
+from helpers.calibration import outputs_with_right_and_wrong_calibration
 from nbclient import NotebookClient
 
 from lara.evaluation.attention_metrics import (
@@ -151,17 +152,6 @@ def tiny_model(*overrides):
     return model.eval()
 
 
-def wrong_calibration(intrinsics, cam_to_ego, seed=0):
-    """Every camera turned by tens of degrees, moved by a metre, and its focal length halved."""
-    rng = np.random.default_rng(seed)
-    wrong_k, wrong_e = intrinsics.copy(), cam_to_ego.copy()
-    for c in range(len(intrinsics)):
-        wrong_e[c] = rigid_transform(camera_rotation(*rng.uniform(-40, 40, 3)) @ cam_to_ego[c, :3, :3],
-                                     cam_to_ego[c, :3, 3] + rng.uniform(-1, 1, 3))
-        wrong_k[c, :2, :2] *= 0.5
-    return wrong_k, wrong_e
-
-
 @pytest.mark.parametrize(
     "overrides, geometry_free",
     [
@@ -174,18 +164,7 @@ def wrong_calibration(intrinsics, cam_to_ego, seed=0):
 )
 def test_only_the_embeddings_carry_calibration(overrides, geometry_free):
     torch.manual_seed(0)
-    model = tiny_model(*overrides)
-    intrinsics, cam_to_ego = rig_cameras(rig_specs("nuscenes"), (32, 64))
-    wrong_k, wrong_e = wrong_calibration(intrinsics, cam_to_ego)
-    images = torch.randn(2, 6, 3, 32, 64)
-
-    def run(k, e):
-        with torch.no_grad():
-            k = torch.tensor(k, dtype=torch.float32).expand(2, -1, -1, -1)
-            e = torch.tensor(e, dtype=torch.float32).expand(2, -1, -1, -1)
-            return model(images, k, e)
-
-    right, wrong = run(intrinsics, cam_to_ego), run(wrong_k, wrong_e)
+    right, wrong = outputs_with_right_and_wrong_calibration(tiny_model(*overrides), (32, 64))
     if geometry_free:
         assert torch.equal(right, wrong)
     else:

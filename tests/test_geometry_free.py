@@ -304,3 +304,34 @@ def test_other_pretraining_settings_are_not_found_and_say_how_to_pretrain(pretra
     cfg = compose(["experiment=tiny", "trainability=pretrained_encoder", *pretrained[0], "encoder.checkpoint=/x.pt"])
     with pytest.raises(ValueError, match=r"encoder.checkpoint=/x.pt.*set encoder.checkpoint=null"):
         tiny_model(cfg)
+
+
+# ---- the named recipe -------------------------------------------------------------------------
+
+def test_the_residual_recipe_is_the_measured_command():
+    """trainability=pretrained_residual is the command docs/trainability.md measured, key for key."""
+    from lara.records import flat_config
+
+    named = compose(["trainability=pretrained_residual"])
+    spelled = compose(["trainability=pretrained_encoder", "optim.lr=1e-3", "decoder.residual=true"])
+    assert flat_config(OmegaConf.to_container(named)) == flat_config(OmegaConf.to_container(spelled))
+    assert (named.optim.lr, named.decoder.residual, named.latents.init_std) == (1e-3, True, 1.0)
+    assert named.azimuth_bias.kappa == 0 and named.encoder_pretraining.task == "vehicle_masks"
+    # the user's word on a key still wins over the recipe's
+    assert compose(["trainability=pretrained_residual", "optim.lr=5e-4"]).optim.lr == 5e-4
+
+
+@pytest.mark.parametrize("input_emb, blind", [("fourier", True), ("rays", False)])
+def test_the_residual_recipe_takes_calibration_only_through_the_embedding(input_emb, blind, pretrained):
+    """With pixel Fourier features a wrong rig changes nothing; with rays it does (the no-leak check)."""
+    from helpers.calibration import outputs_with_right_and_wrong_calibration
+
+    cfg = compose(["experiment=tiny", "trainability=pretrained_residual", f"input_emb={input_emb}", *pretrained[0]])
+    assert cfg.decoder.residual is True
+    torch.manual_seed(0)
+    model = tiny_model(cfg).eval()
+    right, wrong = outputs_with_right_and_wrong_calibration(model, tuple(cfg.data.image_size))
+    if blind:
+        assert torch.equal(right, wrong)
+    else:
+        assert (right - wrong).abs().max() > 1e-4

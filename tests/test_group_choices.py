@@ -49,6 +49,10 @@ REFUSED = {
     ("tiny", "data=nuscenes"): {"data.image_size"},
     ("tiny", "grid=setting1"): {"grid.x_min", "grid.x_max", "grid.y_min", "grid.y_max", "grid.resolution"},
     ("tiny", "grid=setting2"): {"grid.x_min", "grid.x_max", "grid.y_min", "grid.y_max", "grid.resolution"},
+    # the geometry-free CPU recipe's AdamW 1e-3 against the nuScenes recipes' own learning rates (Lift-Splat's is 1e-3 too)
+    **{(e, "trainability=pretrained_residual"): {"optim.lr"}
+       for e in ("cvt_setting1_vis40", "cvt_setting2_vis40", "nuscenes_drivable",
+                 "paper_setting1_vis40", "paper_setting2_vis0", "paper_setting2_vis40", "simple_bev_setting2_vis0")},
 }
 
 
@@ -154,7 +158,11 @@ def test_bundles_hold_only_what_they_change(bundle):
     recipe_groups = ("conventions", "trainability")
     for group in recipe_groups:
         for path in (CONF / group).glob("*.yaml"):
-            assert not set(own) & set(option_values(group, path.stem)), f"{kind}={name} sets keys {group}= owns"
+            shared = set(own) & set(option_values(group, path.stem))
+            # an experiment's own learning rate beside a trainability option's: allowed only where the
+            # pair is refused (the matrix above proves the refusal names the key)
+            shared -= REFUSED.get((name, f"{group}={path.stem}"), set()) if kind == "experiment" else set()
+            assert not shared, f"{kind}={name} sets keys {group}= owns: {sorted(shared)}"
     for group in merge_order()[: merge_order().index("_self_")]:
         restated = {k for k, v in option_values(group, str(choices[group])).items() if own.get(k, object()) == v}
         assert not restated, f"{kind}={name} restates {group}={choices[group]}'s {sorted(restated)}"

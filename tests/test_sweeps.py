@@ -75,8 +75,9 @@ def test_cpu_sweeps_are_cpu_twins_without_a_clock(path):
         points *= len(values)
     assert f"{points} points" in path.read_text(), f"{path.name}: header must state its {points} points"
     if path.stem not in CPU_ONLY_SWEEPS:
-        # input_embeddings_cpu and input_embeddings_geometry_free_cpu are both twins of input_embeddings
-        paper_twin = path.with_name(path.stem.removesuffix("_cpu").removesuffix("_geometry_free") + ".yaml")
+        # input_embeddings_cpu, _geometry_free_cpu and _pretrained_residual_cpu are all twins of input_embeddings
+        paper_twin = path.with_name(path.stem.removesuffix("_cpu").removesuffix("_geometry_free")
+                                    .removesuffix("_pretrained_residual") + ".yaml")
         assert paper_twin.exists()
 
 
@@ -321,7 +322,8 @@ def test_notebook_executes_on_the_tiny_sweep(tiny_sweep, tmp_path, monkeypatch):
     assert summarise(load_runs(tiny_sweep)).num_runs == 2
 
 
-@pytest.mark.parametrize("path", [p for p in CPU_SWEEPS if "_geometry_free" in p.stem], ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", [p for p in CPU_SWEEPS if "_geometry_free" in p.stem or "_pretrained_residual" in p.stem],
+                         ids=lambda p: p.stem)
 def test_geometry_free_sweeps_leave_no_bias_at_evaluation(path):
     """The tables of the geometry-free recipe: no azimuth prior at evaluation, in every point."""
     grid = grid_of(path)
