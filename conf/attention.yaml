@@ -12,6 +12,8 @@ defaults:
 ckpt_path: null            # one checkpoint ...
 sweep_dir: null            # ... or every finished run of a sweep (src/train.py -m), one of the two
 checkpoint: best           # with sweep_dir: each run's best (by val IoU) or last checkpoint
+untrained: true            # with sweep_dir: also study each run's model at step 0 (its seed and config, no training)
+learnt_floor: 5.0          # with sweep_dir: the paired comparisons take the runs whose best val IoU (%) reaches this
 split: val                 # train | val | test
 num_samples: null          # the MSE is averaged over the split's first num_samples (null: all of it)
 num_plot_samples: 2        # samples drawn (reprojection and polar plots)

@@ -34,7 +34,8 @@ def main(cfg: DictConfig):
         data_updates=OmegaConf.to_container(cfg.data_updates, resolve=True),
     )
     if cfg.sweep_dir is not None:
-        result = attention_over_sweep(cfg.sweep_dir, checkpoint=cfg.checkpoint, progress=cfg.progress, **study)
+        result = attention_over_sweep(cfg.sweep_dir, checkpoint=cfg.checkpoint, progress=cfg.progress,
+                                      untrained=cfg.untrained, learnt_floor=cfg.learnt_floor, **study)
         markdown = result["markdown"].read_text()
         print(markdown)
         print(f"written to {result['markdown']}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 import os
 import subprocess
 import sys
@@ -236,6 +237,30 @@ def test_the_study_matches_the_metric_on_the_model_attention(tiny_checkpoints, t
     assert record["input_emb"] == "cam_idx_fourier" and record["plots"] == []
 
 
+def test_the_untrained_study_reads_the_runs_own_step_0_model(tiny_checkpoints, tmp_path):
+    """weights="initial": the config stored in the checkpoint, seeded and built as src/train.py builds it."""
+    from lara.evaluation.attention_study import load_attention_model
+    from lara.training.fit import build
+
+    ckpt = tiny_checkpoints["rays"]
+    trained = load_attention_model(ckpt)[-1].state_dict()
+    initial = load_attention_model(ckpt, weights="initial")[-1].state_dict()
+    # train_tiny's own config, built afresh: the same weights, tensor for tensor
+    _, fresh = build(compose(["experiment=tiny", "input_emb=rays", "run_test=false", "trainer.max_steps=2",
+                              "data.num_train=4", "data.num_val=2"]), {})
+    assert fresh.model.state_dict().keys() == initial.keys()
+    for key, value in fresh.model.state_dict().items():
+        assert torch.equal(initial[key], value), key
+    assert not torch.equal(initial["latents"], trained["latents"])  # two steps of training moved them
+    record = attention_study(ckpt, tmp_path / "initial", weights="initial", num_samples=1, num_plot_samples=0,
+                             progress=False)
+    after = attention_study(ckpt, tmp_path / "trained", num_samples=1, num_plot_samples=0, progress=False)
+    assert (record["weights"], after["weights"]) == ("initial", "trained")
+    assert record["mse_on_overlaps"] != after["mse_on_overlaps"]
+    with pytest.raises(ValueError, match=r"weights must be one of \['trained', 'initial'\], got 'step0'"):
+        attention_study(ckpt, tmp_path / "bad", weights="step0")
+
+
 # ----------------------------------------------------------------------------- bad input
 
 
@@ -285,13 +310,80 @@ def test_overlap_table_averages_seeds_per_setting_and_names_failures():
         entry("cam_idx_fourier", 1, None, status="failed"), entry("fourier", 0, 0.030),
     ])}
     md = overlap_table(results, title="sw")
-    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
-            for line in md.splitlines() if line.startswith("| ") and not line.startswith("| input_emb")}
-    assert rows["rays"] == ["0.0150 ± 0.0071", "0: 0.0100, 1: 0.0200", "0.0068"]
-    assert rows["cam_idx_fourier"] == ["0.0500", "0: 0.0500", "0.0896"]
-    assert rows["fourier"] == ["0.0300", "0: 0.0300", "—"]  # the paper has no number for it
+    rows = table_rows(md, 0)
+    assert rows["rays"] == ["0.0150 ± 0.0071", "0: 0.0100, 1: 0.0200", "—", "—", "0.0068"]  # entries without IoU / step 0
+    assert rows["cam_idx_fourier"] == ["0.0500", "0: 0.0500", "—", "—", "0.0896"]
+    assert rows["fourier"] == ["0.0300", "0: 0.0300", "—", "—", "—"]  # the paper has no number for it
     assert "- cam_idx_fourier, seed 1: ValueError: broken" in md
     assert md.index("| rays |") < md.index("| cam_idx_fourier |") < md.index("| fourier |")  # the paper's order
+
+
+def table_rows(md: str, which: int) -> dict:
+    """{row label: cells} of the which-th markdown table of a page."""
+    tables, current = [], None
+    for line in md.splitlines():
+        if line.startswith("| "):
+            if current is None:
+                current = {}
+                tables.append(current)
+            elif not line.startswith("| ---"):
+                current[line.split("|")[1].strip()] = [c.strip() for c in line.split("|")[2:-1]]
+        else:
+            current = None
+    return tables[which]
+
+
+def test_overlap_table_pairs_each_row_with_its_untrained_self_and_the_camera_blind_row():
+    from lara.analysis.stats import paired_t
+
+    def entry(emb, seed, mse, untrained, iou):
+        return {"run": f"sw/input_emb={emb},seed={seed}", "overrides": {"input_emb": emb, "seed": str(seed)},
+                "seed": seed, "status": "ok", "mse_on_overlaps": mse, "input_emb": emb,
+                "untrained_mse_on_overlaps": untrained, "best_val_iou": iou}
+
+    runs = [
+        # rays: 0.010 / 0.011 / 0.012 below its step-0 self on the seeds that learnt; seed 3 learnt nothing (IoU 1 %)
+        entry("rays", 0, 0.020, 0.030, 24.0), entry("rays", 1, 0.022, 0.033, 24.5), entry("rays", 2, 0.024, 0.036, 24.2),
+        entry("rays", 3, 0.090, 0.030, 1.0),
+        entry("cam_idx_fourier", 0, 0.050, 0.051, 10.0), entry("cam_idx_fourier", 1, 0.060, 0.052, 12.0),
+        entry("cam_idx_fourier", 2, 0.055, 0.050, 11.0), entry("cam_idx_fourier", 3, 0.052, 0.050, 9.0),
+        # the camera-blind row learnt nothing and is still the reference
+        entry("fourier", 0, 0.050, 0.052, 0.1), entry("fourier", 1, 0.049, 0.051, 0.2), entry("fourier", 2, 0.052, 0.050, 0.1),
+    ]
+    md = overlap_table({str(i): e for i, e in enumerate(runs)}, title="sw", learnt_floor=5.0)
+    first = table_rows(md, 0)
+    untrained = [0.030, 0.033, 0.036, 0.030]  # every seed's step 0, the one that learnt nothing included
+    assert first["rays"][2] == f"{statistics.fmean(untrained):.4f} ± {statistics.stdev(untrained):.4f}"
+    assert first["rays"][3] == "24.0, 24.5, 24.2, 1.0"
+    paired = table_rows(md, 1)
+
+    def cell(test):
+        low, high = test.interval(0.95)
+        return f"{test.mean:+.4f} [{low:+.4f}, {high:+.4f}], p = {test.p:.2g}, {test.n} seeds"
+
+    # rays: seeds 0-2 learnt: mean -0.011, sd 0.001, half-width t(0.975, 2) x 0.001 / sqrt(3) = 0.0025
+    assert paired["rays"][0] == "3 of 4"
+    assert paired["rays"][1] == "-0.0110 [-0.0135, -0.0085], p = 0.0027, 3 seeds"
+    assert paired["rays"][1] == cell(paired_t([-0.010, -0.011, -0.012]))
+    assert paired["rays"][2] == cell(paired_t([0.020 - 0.050, 0.022 - 0.049, 0.024 - 0.052]))
+    assert paired["fourier"] == ["3 of 3", paired["fourier"][1], "(the camera-blind row)"]
+    assert paired["cam_idx_fourier"][0] == "4 of 4"
+    # the paper's claim on the seeds both learnt (0-2): rays lower on each, p < 0.05
+    claim = paired_t([0.020 - 0.050, 0.022 - 0.060, 0.024 - 0.055])
+    assert claim.p < 0.05
+    assert "rays − cam_idx_fourier per seed 0: -0.0300, 1: -0.0380, 2: -0.0310" in md
+    assert "**reproduced**" in md
+    # reversed, and one seed: undecided with the reason
+    swapped = [dict(e, mse_on_overlaps=0.1 - e["mse_on_overlaps"]) if e["input_emb"] == "rays" else e for e in runs]
+    assert "**reversed**" in overlap_table({str(i): e for i, e in enumerate(swapped)}, title="sw")
+    one = [e for e in runs if e["seed"] == 0]
+    md_one = overlap_table({str(i): e for i, e in enumerate(one)}, title="sw")
+    assert "**undecided** (1 seed(s) in common, a paired test needs 2)" in md_one
+    assert table_rows(md_one, 1)["rays"][1] == "— (1 seed in common)"
+    # a sweep without the camera-blind row says so
+    no_blind = [e for e in runs if e["input_emb"] != "fourier"]
+    assert table_rows(overlap_table({str(i): e for i, e in enumerate(no_blind)}, title="sw"), 1)["rays"][2] == \
+        "— (no camera-blind row in this sweep)"
 
 
 @pytest.fixture(scope="module")
@@ -329,7 +421,7 @@ def test_sweep_study_tables_every_run_and_resumes(tiny_attention_sweep, monkeypa
     attention_over_sweep(root / "sw", num_plot_samples=0, progress=False)
     assert calls == []  # every run studied already with the same checkpoint and settings
     attention_over_sweep(root / "sw", num_samples=1, num_plot_samples=0, progress=False)
-    assert len(calls) == 4  # other settings: studied again
+    assert len(calls) == 8  # other settings: studied again, each run trained and at step 0
 
 
 def test_the_cli_wants_one_checkpoint_or_one_sweep(tmp_path):

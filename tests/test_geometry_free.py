@@ -335,3 +335,21 @@ def test_the_residual_recipe_takes_calibration_only_through_the_embedding(input_
         assert torch.equal(right, wrong)
     else:
         assert (right - wrong).abs().max() > 1e-4
+
+
+def test_the_untrained_attention_study_starts_from_the_pretrained_encoder(pretrained, tmp_path, monkeypatch):
+    """Step 0 of a trainability=pretrained_residual run is its pretrained encoder, not a random one."""
+    from lara.evaluation.attention_study import load_attention_model
+    from lara.training.run import train
+
+    cfg = compose(["experiment=tiny", "trainability=pretrained_residual", *pretrained[0], "run_test=false",
+                   "trainer.max_steps=2", "data.num_train=4", "data.num_val=2"])
+    monkeypatch.chdir(tmp_path)  # outside Hydra, the run writes into the working directory
+    assert train(cfg).status == "ok"
+    ckpt = tmp_path / "checkpoints" / "last.ckpt"
+    saved = torch.load(pretrained[1], weights_only=True)
+    initial = load_attention_model(ckpt, weights="initial")[-1].encoder.state_dict()
+    trained = load_attention_model(ckpt)[-1].encoder.state_dict()
+    for key, value in saved.items():
+        assert torch.equal(initial[key], value), key
+    assert any(not torch.equal(trained[k], v) for k, v in saved.items())  # two steps moved the encoder

@@ -265,11 +265,43 @@ def attention_overlay(attention, images, cameras: Sequence[str], feat_hw: tuple[
 # ----------------------------------------------------------------------------- sweep table
 
 
-def overlap_table(results: dict, title: str, split: str = "val") -> str:
-    """Markdown: the MSE on overlaps per sweep setting (mean ± std over seeds), beside the paper's.
+# Input embeddings that carry no camera geometry: pixel position only (the camera-blind baseline).
+CAMERA_BLIND = ("fourier",)
+
+
+def _paired(a: dict, b: dict) -> str:
+    """'mean [low, high], p = ..., n seeds' of a[seed] - b[seed] over the seeds both have (needs 2)."""
+    from lara.analysis.stats import paired_t
+
+    seeds = sorted(set(a) & set(b))
+    if len(seeds) < 2:
+        return f"— ({len(seeds)} seed{'s' if len(seeds) != 1 else ''} in common)"
+    test = paired_t([a[s] - b[s] for s in seeds])
+    low, high = test.interval(0.95)
+    return f"{test.mean:+.4f} [{low:+.4f}, {high:+.4f}], p = {test.p:.2g}, {len(seeds)} seeds"
+
+
+def _ranked(a: dict, b: dict) -> tuple[str, str]:
+    """(verdict, reason) of the claim that a's MSE is below b's, paired by seed, at alpha 0.05."""
+    from lara.analysis.stats import paired_t
+
+    seeds = sorted(set(a) & set(b))
+    if len(seeds) < 2:
+        return "undecided", f"{len(seeds)} seed(s) in common, a paired test needs 2"
+    test = paired_t([a[s] - b[s] for s in seeds])
+    if test.p >= 0.05:
+        return "undecided", f"p = {test.p:.2g}"
+    return ("reproduced" if test.mean < 0 else "reversed"), f"p = {test.p:.2g}"
+
+
+def overlap_table(results: dict, title: str, split: str = "val", learnt_floor: float = 5.0) -> str:
+    """Markdown: the MSE on overlaps per sweep setting (mean ± std over seeds), beside the paper's,
+    and what it means: each row against its own architecture untrained and against the camera-blind
+    row, paired by seed over the runs that learnt (best val IoU >= learnt_floor %).
 
     `results`: {run key: entry} of lara.evaluation.attention_study.attention_over_sweep, each entry
-    with overrides, seed, status and (when ok) mse_on_overlaps and input_emb.
+    with overrides, seed, status and (when ok) mse_on_overlaps, input_emb, best_val_iou and
+    untrained_mse_on_overlaps (the last two absent from older entries: shown as —).
     """
     from pathlib import Path
 
@@ -281,29 +313,75 @@ def overlap_table(results: dict, title: str, split: str = "val") -> str:
     for entry in results.values():
         setting = tuple((k, entry["overrides"].get(k, "")) for k in keys)
         rows.setdefault(setting, []).append(entry)
+
+    def cell(values):
+        mean, std = mean_std(values)
+        return "—" if not values else f"{mean:.4f}" + ("" if len(values) == 1 else f" ± {std:.4f}")
+
     head = " / ".join(keys) or "setting"
     lines = [
         f"## MSE on overlaps: {title}",
         "",
         f"Input-to-latent attention consistency across neighbouring cameras on the {split} split "
         "(`python src/attention.py sweep_dir=...`): mean ± std over seeds of each run's best checkpoint; "
-        "lower means the attention agrees where cameras overlap. Paper: nuScenes, its own normalisation.",
+        "lower means the attention agrees where cameras overlap. Paper: nuScenes, its own normalisation. "
+        "Untrained: the same run's model at step 0 (its seed, its config, its pretrained encoder if any).",
         "",
-        f"| {head} | MSE on overlaps | per seed | paper |",
-        "| --- | ---: | --- | ---: |",
+        f"| {head} | MSE on overlaps | per seed | untrained (step 0) | best val IoU (%) | paper |",
+        "| --- | ---: | --- | ---: | --- | ---: |",
     ]
-    failed = []
+    failed, trained, untrained, learnt, emb_of = [], {}, {}, {}, {}
     for setting in sorted(rows, key=setting_sort_key):
         entries = sorted(rows[setting], key=lambda e: e["seed"])
         ok = [e for e in entries if e["status"] == "ok" and e["mse_on_overlaps"] is not None]
         failed += [(setting, e) for e in entries if e["status"] != "ok"]
-        values = [e["mse_on_overlaps"] for e in ok]
-        mean, std = mean_std(values)
-        cell = "—" if not values else f"{mean:.4f}" + ("" if len(values) == 1 else f" ± {std:.4f}")
+        emb_of[setting] = ok[0]["input_emb"] if ok else dict(setting).get("input_emb")
+        trained[setting] = {e["seed"]: e["mse_on_overlaps"] for e in ok}
+        untrained[setting] = {e["seed"]: e["untrained_mse_on_overlaps"] for e in ok
+                              if e.get("untrained_mse_on_overlaps") is not None}
+        learnt[setting] = {e["seed"] for e in ok if (e.get("best_val_iou") or 0.0) >= learnt_floor}
         seeds = ", ".join(f"{e['seed']}: {e['mse_on_overlaps']:.4f}" for e in ok) or "—"
-        emb = ok[0]["input_emb"] if ok else dict(setting).get("input_emb")
+        ious = ", ".join(f"{e['best_val_iou']:.1f}" for e in ok if e.get("best_val_iou") is not None) or "—"
+        emb = emb_of[setting]
         paper = f"{PAPER[emb]:.4f}" if emb in PAPER else "—"
-        lines.append(f"| {setting_label(setting)} | {cell} | {seeds} | {paper} |")
+        lines.append(f"| {setting_label(setting)} | {cell(list(trained[setting].values()))} | {seeds} | "
+                     f"{cell(list(untrained[setting].values()))} | {ious} | {paper} |")
+
+    blind = [s for s in rows if emb_of[s] in CAMERA_BLIND]
+    lines += [
+        "",
+        f"Paired by seed (differences of MSE; 95 % CI, Student t), over the runs that learnt: best val IoU "
+        f"≥ {learnt_floor:g} %. A model that learnt nothing is not evidence of consistency; the camera-blind "
+        f"row ({', '.join(CAMERA_BLIND)}: pixel position only, it cannot tell the cameras apart) is taken "
+        "whatever its IoU, as the level of a model that cannot use the rig.",
+        "",
+        f"| {head} | runs that learnt | trained − untrained | − camera-blind |",
+        "| --- | ---: | --- | --- |",
+    ]
+    for setting in sorted(rows, key=setting_sort_key):
+        kept = learnt[setting] if emb_of[setting] not in CAMERA_BLIND else set(trained[setting])
+        mine = {s: v for s, v in trained[setting].items() if s in kept}
+        vs_initial = _paired(mine, untrained[setting]) if untrained[setting] else "— (no untrained study)"
+        other = [b for b in blind if all(v == dict(b).get(k) for k, v in setting if k != "input_emb")]
+        if emb_of[setting] in CAMERA_BLIND:
+            vs_blind = "(the camera-blind row)"
+        elif not other:
+            vs_blind = "— (no camera-blind row in this sweep)"
+        else:
+            vs_blind = _paired(mine, trained[other[0]])
+        lines.append(f"| {setting_label(setting)} | {len(kept)} of {len(trained[setting])} | {vs_initial} | {vs_blind} |")
+
+    # The paper's claim (supplementary): rays far more consistent across cameras than camera index + Fourier.
+    by_emb = {emb_of[s]: s for s in rows if len(keys) == 1 and keys[0] == "input_emb"}
+    if "rays" in by_emb and "cam_idx_fourier" in by_emb:
+        r, c = by_emb["rays"], by_emb["cam_idx_fourier"]
+        both = learnt[r] & learnt[c]
+        a = {s: v for s, v in trained[r].items() if s in both}
+        b = {s: v for s, v in trained[c].items() if s in both}
+        per_seed = ", ".join(f"{s}: {a[s] - b[s]:+.4f}" for s in sorted(set(a) & set(b))) or "none"
+        verdict, reason = _ranked(a, b)
+        lines += ["", f"**rays below cam_idx_fourier** (paper: 0.0068 against 0.0896): rays − cam_idx_fourier "
+                      f"per seed {per_seed}; {_paired(a, b)}: **{verdict}** ({reason})."]
     if failed:
         lines += ["", "Not studied:", ""]
         lines += [f"- {setting_label(s)}, seed {e['seed']}: {e.get('reason', e['status'])}" for s, e in failed]

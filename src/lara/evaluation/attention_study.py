@@ -85,12 +85,20 @@ def checkpoint_input_embedding(ckpt_path) -> str:
     return input_embedding_name(checkpoint_config(ckpt_path, ckpt), dict(ckpt.get("lara_choices") or {}))
 
 
-def load_attention_model(ckpt_path, *, data=None, grid=None, data_updates=None):
+WEIGHTS = ("trained", "initial")  # the checkpoint's weights, or those its run started from (step 0)
+
+
+def load_attention_model(ckpt_path, *, data=None, grid=None, data_updates=None, weights: str = "trained"):
     """(checkpoint path, run config, group choices, datamodule, LaRa in eval mode) for the study.
 
-    Bad input fails here with the key named: not a readable checkpoint, no LaRa input
-    cross-attention in its weights, a data config without the cameras the model was trained on.
+    weights="initial" gives the run's model before its first step instead of the checkpoint's: the
+    same config seeded and built as src/train.py built it (lara.training.fit.build), its pretrained
+    encoder (trainability=pretrained_encoder) loaded again from the cache. Bad input fails here with
+    the key named: not a readable checkpoint, no LaRa input cross-attention in its weights, a data
+    config without the cameras the model was trained on.
     """
+    if weights not in WEIGHTS:
+        raise ValueError(f"weights must be one of {list(WEIGHTS)}, got {weights!r}")
     ckpt_path, ckpt = load_checkpoint(ckpt_path)
     if ATTENTION_KEY not in ckpt["state_dict"]:
         keys = sorted(ckpt["state_dict"])
@@ -109,8 +117,15 @@ def load_attention_model(ckpt_path, *, data=None, grid=None, data_updates=None):
                 f"{list(trained)}" + (f" (missing {missing})" if missing else " (other cameras or order)")
                 + "; the attention study needs the training cameras, in their order"
             )
-    module = build_module(run_cfg, dm)
-    load_weights(module, ckpt, ckpt_path)
+    if weights == "initial":
+        from lara.training.fit import build
+
+        # checkpoint_config dropped the pretraining (the checkpoint holds the trained encoder): step 0 needs it
+        run_cfg.encoder_pretraining = ckpt["lara_config"].get("encoder_pretraining")
+        _, module = build(run_cfg, dict(ckpt.get("lara_choices") or {}))
+    else:
+        module = build_module(run_cfg, dm)
+        load_weights(module, ckpt, ckpt_path)
     if not isinstance(module.model, LaRa):
         raise ValueError(f"ckpt_path: {ckpt_path} holds a {type(module.model).__name__}, not a LaRa model")
     return ckpt_path, run_cfg, dict(ckpt.get("lara_choices") or {}), dm, module.model.eval()
@@ -171,8 +186,10 @@ def attention_study(
     grid=None,
     data_updates=None,
     progress: bool = True,
+    weights: str = "trained",
 ) -> dict:
-    """Run the study of one checkpoint; returns (and writes as attention.json) its record."""
+    """Run the study of one checkpoint (weights="initial": of its run at step 0, load_attention_model);
+    returns (and writes as attention.json) its record."""
     from tqdm.auto import tqdm
 
     if split not in ("train", "val", "test"):
@@ -182,7 +199,8 @@ def attention_study(
     start = time.time()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    ckpt_path, run_cfg, choices, dm, model = load_attention_model(ckpt_path, data=data, grid=grid, data_updates=data_updates)
+    ckpt_path, run_cfg, choices, dm, model = load_attention_model(ckpt_path, data=data, grid=grid,
+                                                                  data_updates=data_updates, weights=weights)
     check_index("latent", latent, model.latents.shape[0], "latents.N")
     check_index("head", head, model.encoder_block.attn.heads, "latents.cross_heads")
     model.to(device)
@@ -227,6 +245,7 @@ def attention_study(
         log.warning("no two cameras of this rig see a common azimuth: the MSE on overlaps is undefined")
     record = {
         "checkpoint": str(ckpt_path),
+        "weights": weights,
         "input_emb": input_embedding_name(run_cfg, choices),  # e.g. rays, cam_idx_fourier
         "split": split,
         "num_samples": seen,
@@ -262,10 +281,16 @@ def attention_over_sweep(
     grid=None,
     data_updates=None,
     progress: bool = True,
+    untrained: bool = True,
+    learnt_floor: float = 5.0,
     **plot_kwargs,
 ) -> dict:
     """The study of every finished run of a sweep, and one table of the MSE on overlaps.
 
+    With `untrained`, each run's model at step 0 (weights="initial") is studied too, into
+    `<out>/<run>/untrained/`: what the metric reads before any learning. The table compares each
+    row with that and with the camera-blind row, paired by seed, over the runs whose best val IoU
+    reaches `learnt_floor` (percent; lara.evaluation.attention_metrics.overlap_table).
     Each run's study (its attention.json and PNGs) goes to `<out>/<run dir relative to the sweep>/`;
     `<out>` (default `<sweep_dir>/attention`) gets results.json (one entry per run, written after
     each study, so an interrupted command resumes) and attention.md (mean ± std over seeds per
@@ -289,7 +314,7 @@ def attention_over_sweep(
     results = json.loads(results_path.read_text()) if results_path.is_file() else {}
     # What the MSE depends on: a run studied with other settings is studied again.
     settings = dict(split=split, num_samples=num_samples, bin_deg=float(bin_deg), data=data, grid=grid,
-                    data_updates=data_updates or {})
+                    data_updates=data_updates or {}, untrained=bool(untrained))
     settings = json.loads(json.dumps(settings, default=str))  # DictConfigs as plain values
     for run in tqdm(runs, desc="attention study", unit="run", disable=not progress):
         key = str(run.path.relative_to(sweep_dir))
@@ -300,10 +325,18 @@ def attention_over_sweep(
         if done and done["status"] == "ok" and all(done.get(k) == v for k, v in entry.items()):
             continue  # studied already, same checkpoint and settings
         try:
-            record = attention_study(ckpt, out / key, progress=False, split=split, num_samples=num_samples,
-                                     bin_deg=bin_deg, data=data, grid=grid, data_updates=data_updates, **plot_kwargs)
+            common = dict(progress=False, split=split, num_samples=num_samples, bin_deg=bin_deg, data=data, grid=grid,
+                          data_updates=data_updates)
+            record = attention_study(ckpt, out / key, **common, **plot_kwargs)
+            best = run.record.metric("best.val/iou")
             entry.update(status="ok", mse_on_overlaps=record["mse_on_overlaps"], input_emb=record["input_emb"],
-                         num_samples=record["num_samples"], wall_time_s=record["wall_time_s"])
+                         num_samples=record["num_samples"], wall_time_s=record["wall_time_s"],
+                         best_val_iou=None if best is None else 100.0 * best)
+            if untrained:
+                initial = attention_study(ckpt, out / key / "untrained", weights="initial", **common,
+                                          **{**plot_kwargs, "num_plot_samples": 0})
+                entry.update(untrained_mse_on_overlaps=initial["mse_on_overlaps"],
+                             wall_time_s=entry["wall_time_s"] + initial["wall_time_s"])
         except Exception as err:  # recorded; the other runs go on
             entry.update(status="failed", reason=f"{type(err).__name__}: {err}")
             log.error("attention study of %s failed: %s", key, entry["reason"])
@@ -312,6 +345,6 @@ def attention_over_sweep(
     current = {str(r.path.relative_to(sweep_dir)) for r in runs}
     results = {k: v for k, v in results.items() if k in current}
     markdown = out / "attention.md"
-    markdown.write_text(overlap_table(results, title=sweep_dir.name, split=split))
+    markdown.write_text(overlap_table(results, title=sweep_dir.name, split=split, learnt_floor=learnt_floor))
     return {"results": results, "markdown": markdown}
 
