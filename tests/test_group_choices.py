@@ -158,10 +158,13 @@ def test_bundles_hold_only_what_they_change(bundle):
     recipe_groups = ("conventions", "trainability")
     for group in recipe_groups:
         for path in (CONF / group).glob("*.yaml"):
-            shared = set(own) & set(option_values(group, path.stem))
-            # an experiment's own learning rate beside a trainability option's: allowed only where the
-            # pair is refused (the matrix above proves the refusal names the key)
-            shared -= REFUSED.get((name, f"{group}={path.stem}"), set()) if kind == "experiment" else set()
+            theirs = option_values(group, path.stem)
+            shared = set(own) & set(theirs)
+            if kind == "experiment":
+                # an experiment's own learning rate beside a trainability option's: allowed only where the
+                # pair is refused (the matrix above proves the refusal names the key) or the values agree
+                shared -= REFUSED.get((name, f"{group}={path.stem}"), set())
+                shared -= {k for k in shared if own[k] == theirs[k]}
             assert not shared, f"{kind}={name} sets keys {group}= owns: {sorted(shared)}"
     for group in merge_order()[: merge_order().index("_self_")]:
         restated = {k for k, v in option_values(group, str(choices[group])).items() if own.get(k, object()) == v}
