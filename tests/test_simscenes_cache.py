@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -156,3 +157,48 @@ def test_the_datamodule_reads_each_cache_file_once(tmp_path, monkeypatch):
     dm.setup("test")
     assert sorted(reads) == sorted(p.name for p in tmp_path.glob("*.npz")) and len(reads) == 3
     assert len(dm.dataset("train")) == 2 and len(dm.dataset("test")) == 2
+
+
+
+WORKER_UNDER_A_CAUGHT_SIGTERM = """
+import multiprocessing, os, signal, time
+from lara.data.simscenes.dataset import _worker_init, render_pool
+
+# What Lightning's signal connector does before prepare_data renders: a handler that only notes SIGTERM.
+signal.signal(signal.SIGTERM, lambda signum, frame: None)
+ctx = multiprocessing.get_context("fork")
+
+
+def sigterm_is_default(_):
+    return signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+with render_pool(ctx, 2, {}) as pool:
+    print("workers' SIGTERM is the default:", pool.map(sigterm_is_default, [0, 1]), flush=True)
+    pool.close()
+    pool.join()
+
+
+def started_worker():
+    _worker_init({})
+    time.sleep(60)
+
+
+worker = ctx.Process(target=started_worker)
+worker.start()
+time.sleep(0.5)
+os.kill(worker.pid, signal.SIGTERM)  # what Pool.terminate() sends a worker that has not ended
+worker.join(20)
+print("worker exit code", worker.exitcode, flush=True)
+"""
+
+
+def test_a_render_worker_ends_on_sigterm_whatever_its_parent_catches(tmp_path):
+    """The render pool's workers are forked after the trainer installs its SIGTERM handler: a worker
+    that kept it would ignore Pool.terminate() and hang the run at the end of rendering."""
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    proc = subprocess.run([sys.executable, "-c", WORKER_UNDER_A_CAUGHT_SIGTERM], env=env, text=True,
+                          capture_output=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip().splitlines() == ["workers' SIGTERM is the default: [True, True]",
+                                                f"worker exit code -{int(signal.SIGTERM)}"], proc.stdout

@@ -25,6 +25,7 @@ import json
 import logging
 import multiprocessing
 import os
+import signal
 import zipfile
 from contextlib import contextmanager
 from dataclasses import asdict
@@ -344,11 +345,12 @@ class SimScenes(Dataset):
             cv_threads = cv2.getNumThreads()
             cv2.setNumThreads(1)
             try:
-                with ctx.Pool(min(processes, len(chunks)), initializer=_worker_init,
-                              initargs=(self._worker_state(),)) as pool:
+                with render_pool(ctx, min(processes, len(chunks)), self._worker_state()) as pool:
                     for arrays in pool.imap(_render_chunk, [(c.start, c.stop) for c in chunks]):
                         parts.append(arrays)
                         bar.update(len(arrays["tokens"]))
+                    pool.close()  # every worker ends on its sentinel; the exit's terminate() finds none left
+                    pool.join()
             finally:
                 cv2.setNumThreads(cv_threads)
         bar.close()
@@ -399,7 +401,16 @@ def _concat(parts: list, ds: SimScenes) -> dict:
 _WORKER: SimScenes | None = None
 
 
+def render_pool(ctx, processes: int, state: dict):
+    """The worker processes of a cache render (a multiprocessing Pool of `ctx`), each holding `state`."""
+    return ctx.Pool(processes, initializer=_worker_init, initargs=(state,))
+
+
 def _worker_init(state: dict) -> None:
+    # A forked worker inherits its parent's signal handlers, and a trainer catches SIGTERM (Lightning's
+    # signal connector is installed before prepare_data renders): with the handler, a worker ignores the
+    # SIGTERM of Pool.terminate() and the pool's exit waits for it forever (seen in a 2-process sweep).
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     global _WORKER
     _WORKER = SimScenes.__new__(SimScenes)
     _WORKER.__dict__.update(state)
