@@ -269,29 +269,33 @@ def attention_overlay(attention, images, cameras: Sequence[str], feat_hw: tuple[
 CAMERA_BLIND = ("fourier",)
 
 
-def _paired(a: dict, b: dict) -> str:
-    """'mean [low, high], p = ..., n seeds' of a[seed] - b[seed] over the seeds both have (needs 2)."""
+def _paired_test(a: dict, b: dict):
+    """The paired t-test of a[seed] - b[seed] over the seeds both have (None with fewer than 2), and those seeds."""
     from lara.analysis.stats import paired_t
 
     seeds = sorted(set(a) & set(b))
-    if len(seeds) < 2:
+    return (paired_t([a[s] - b[s] for s in seeds]) if len(seeds) >= 2 else None), seeds
+
+
+def _paired(a: dict, b: dict) -> str:
+    """'mean [low, high], p = ..., n seeds' of a[seed] - b[seed] over the seeds both have (needs 2)."""
+    test, seeds = _paired_test(a, b)
+    if test is None:
         return f"— ({len(seeds)} seed{'s' if len(seeds) != 1 else ''} in common)"
-    test = paired_t([a[s] - b[s] for s in seeds])
     low, high = test.interval(0.95)
     return f"{test.mean:+.4f} [{low:+.4f}, {high:+.4f}], p = {test.p:.2g}, {len(seeds)} seeds"
 
 
 def _ranked(a: dict, b: dict) -> tuple[str, str]:
-    """(verdict, reason) of the claim that a's MSE is below b's, paired by seed, at alpha 0.05."""
-    from lara.analysis.stats import paired_t
+    """(verdict, reason) of the claim that a's MSE is below b's, paired by seed, at lara.analysis.findings.ALPHA."""
+    from lara.analysis.findings import ALPHA, REPRODUCED, REVERSED, UNDECIDED
 
-    seeds = sorted(set(a) & set(b))
-    if len(seeds) < 2:
-        return "undecided", f"{len(seeds)} seed(s) in common, a paired test needs 2"
-    test = paired_t([a[s] - b[s] for s in seeds])
-    if test.p >= 0.05:
-        return "undecided", f"p = {test.p:.2g}"
-    return ("reproduced" if test.mean < 0 else "reversed"), f"p = {test.p:.2g}"
+    test, seeds = _paired_test(a, b)
+    if test is None:
+        return UNDECIDED, f"{len(seeds)} seed(s) in common, a paired test needs 2"
+    if test.p >= ALPHA:
+        return UNDECIDED, f"p = {test.p:.2g}"
+    return (REPRODUCED if test.mean < 0 else REVERSED), f"p = {test.p:.2g}"
 
 
 def overlap_table(results: dict, title: str, split: str = "val", learnt_floor: float = 5.0) -> str:
