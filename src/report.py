@@ -7,6 +7,11 @@ All findings: `python src/report.py --findings multirun [--docs docs]` -> multir
 docs/findings.md): one table of the findings of every sweep with runs under multirun/, and the
 sweeps without runs.
 
+With --docs, the runs' records also go to DIR/runs/<sweep>/ (lara.analysis.run_archive): from a clean
+checkout `python src/report.py docs/results/runs/<sweep>` rebuilds the page's table, and
+`python src/report.py multirun/<sweep> --restore docs/results/runs/<sweep>` puts the records back as
+finished points, so `python src/train.py -m sweep=<sweep>` trains only the points they lack.
+
 Reads only the runs' metrics.json files (see lara.analysis.report and lara.analysis.findings).
 """
 
@@ -14,6 +19,7 @@ import argparse
 import sys
 
 from lara.analysis.report import DEFAULT_METRIC, write_findings, write_report
+from lara.analysis.run_archive import restore_runs
 
 
 def main(argv=None) -> None:
@@ -39,11 +45,20 @@ def main(argv=None) -> None:
                         help="where the sweep files are (default: the repo's sweeps/); the points of the sweep's "
                              "grid with no run dir are listed as not started, and DIR/findings/<sweep>.yaml holds "
                              "the sweep's findings")
+    parser.add_argument("--restore", default=None, metavar="ARCHIVE_DIR",
+                        help="copy the run records of ARCHIVE_DIR (docs/results/runs/<sweep>) into MULTIRUN_DIR as "
+                             "finished points (a point that holds a metrics.json is left as it is), then report")
     args = parser.parse_args(argv)
+    if args.restore and args.findings:
+        parser.error("--restore fills one sweep's dir; give that dir, without --findings")
     if args.findings and args.beside:
         parser.error("--beside adds a column to one sweep's report; --findings reports every sweep")
     # A missing dir, a damaged file, a malformed findings file: one line naming it, not a traceback.
     try:
+        if args.restore:
+            restored, kept = restore_runs(args.restore, args.multirun_dir)
+            print(f"restored {len(restored)} runs from {args.restore} into {args.multirun_dir}"
+                  + (f"; {len(kept)} points there already held a run and were left as they were" if kept else ""))
         if args.findings:
             result = write_findings(args.multirun_dir, args.out, metric=args.metric,
                                     include_capped=args.include_capped, docs_dir=args.docs,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 import torch
@@ -69,6 +70,7 @@ def test_cli_train_writes_metrics_checkpoints_and_resumes(tmp_path):
     assert record["status"] == "ok" and record["global_step"] == 4
     assert 0.0 <= record["best"]["val/iou"] <= 1.0 and record["test"]["test/iou"] is not None
     assert record["num_params"] > 0 and record["train_samples_per_s"] > 0
+    assert re.fullmatch(r"[0-9a-f]{40}( \+ uncommitted changes)?", record["commit"])  # the code that trained it
     assert (run_dir / ".hydra" / "config.yaml").is_file()
     last = run_dir / "checkpoints" / "last.ckpt"
     assert last.is_file() and record["checkpoint_last"] == str(last)

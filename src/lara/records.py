@@ -246,6 +246,7 @@ class RunRecord:
     total_batch: int | None = None  # per device x devices x nodes x accumulation, set when the Trainer exists
     batchnorm_samples: int | None = None  # samples a batch-norm layer normalises over per forward (official code: 8)
     recipe_differences: dict | None = None  # keys where the run differs from its experiment alone (None: no experiment)
+    commit: str | None = None  # the checkout that trained it (lara.paths.git_commit); None: made before it was recorded
     extra: dict = field(default_factory=dict)  # keys this version does not know, kept as read
 
     @property

@@ -13,26 +13,11 @@ from __future__ import annotations
 import datetime as dt
 import os
 import platform
-import subprocess
 from pathlib import Path
 
+from lara.analysis.run_archive import archive_dir, provenance
 from lara.analysis.runs import Run, load_runs, parse_overrides
-from lara.paths import REPO
-
-
-def git_commit(repo: Path = REPO) -> str:
-    """The checkout's commit, with `+ uncommitted changes` when its tracked files differ from it.
-    Changes under docs/ do not count: they cannot change a measurement, and the pages these tools
-    write are among them (a study run right after a report would otherwise call itself dirty)."""
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True,
-                                check=True).stdout.strip()
-        code_only = ["--", ".", ":(exclude)docs"]
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", *code_only], cwd=repo,
-                               capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown (not a git checkout)"
-    return f"{commit} + uncommitted changes" if dirty else commit
+from lara.paths import git_commit
 
 
 def machine() -> str:
@@ -113,6 +98,9 @@ def write_docs_page(docs_dir: str | Path, name: str, runs: list[Run], report_mar
     header = [
         f"- Command: `{sweep_command(name, runs)}`, then `python src/report.py {sweep_dir} --docs {docs_dir}{beside_args}`",
         f"- Wall time: {wall_time(runs)}",
+        *([f"- Runs: {restored}"] if (restored := provenance(runs)) else []),
+        f"- Records: `{archive_dir(docs_dir, name)}` (`python src/report.py {archive_dir(docs_dir, name)}` "
+        f"rebuilds this table; `--restore` continues the sweep from them)",
         *(f"- Beside it, `{other}`: `{sweep_command(other, other_runs)}`; wall time {wall_time(other_runs)}"
           for other, _, other_runs in beside),
     ]

@@ -46,7 +46,7 @@ from lara.analysis.runs import (
     sweep_grid,
 )
 from lara.analysis.stats import PairedTest, paired_t, tost_p
-from lara.records import is_result_neutral
+from lara.records import config_changes, is_result_neutral
 
 ALPHA = 0.05
 KINDS = ("above", "rising", "equivalent")
@@ -156,7 +156,19 @@ def _mixed_keys(runs: list[Run], keys: list[str]) -> str:
         seen = sorted({r.overrides.get(key, "(unset)") for r in runs})
         if len(seen) > 1:
             differ.append(f"{key} ({', '.join(seen)})")
+    if not differ:
+        differ = _config_differences(runs)
     return f"its runs differ in {'; '.join(differ)}, not only in the seed" if differ else ""
+
+
+def _config_differences(runs: list[Run]) -> list[str]:
+    # Runs of one point trained by different code (records restored from another checkout's sweep,
+    # lara.analysis.run_archive) share their overrides but may not share their config.
+    configs = [r.record.config for r in runs if r.record is not None and r.record.config]
+    changes = set()
+    for config in configs[1:]:
+        changes.update(config_changes(*(({k: v for k, v in c.items() if k != SEED_KEY}) for c in (configs[0], config))))
+    return sorted(f"config {change}" for change in changes)
 
 
 def _repeated_seeds(runs: list[Run]) -> str:

@@ -25,6 +25,7 @@ from lara.analysis.curves import curves_markdown, plot_curves, step_matched
 from lara.analysis.docs_page import write_docs_page, write_page
 from lara.analysis.findings import SweepFindings, all_findings, all_findings_markdown, findings_markdown, judge_sweep
 from lara.analysis.paper import PAPER_FINDINGS, PAPER_IOU
+from lara.analysis.run_archive import archive_dir, archive_runs
 from lara.analysis.runs import (
     DAMAGED,
     Run,
@@ -439,13 +440,17 @@ def write_report(root: str | Path, out_dir: str | Path | None = None, metric: st
     if curves:
         text += "\n" + curves
     markdown.write_text(text)
-    page = None if docs_dir is None else write_docs_page(docs_dir, summary.name, runs, text, root,
-                                                         beside=[(b.name, b.root, b.runs) for b in summary.beside])
+    page = archived = None
+    if docs_dir is not None:
+        page = write_docs_page(docs_dir, summary.name, runs, text, root,
+                               beside=[(b.name, b.root, b.runs) for b in summary.beside])
+        archived = archive_runs(root, runs, archive_dir(docs_dir, summary.name))
 
     return {
         "summary": summary,
         "markdown": markdown,
         "docs_page": page,
+        "archived": archived,
         "csv": write_csv(summary, out / "report.csv"),
         "plot": plot(summary, out / "report.png"),
         "curves": plot_curves(root, out / "curves.png"),

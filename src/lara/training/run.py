@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from lara.config_checks import validate_config
 from lara.group_choices import check_choices_kept
+from lara.paths import git_commit
 from lara.model_keys import EMBEDDING_GROUPS, LARA_TARGET, check_model_keys, is_lara_key, model_target
 from lara.training import resume
 from lara.run_lock import hold_run_dir
@@ -79,6 +80,7 @@ def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, mu
         status="running",
         overrides=overrides,
         sweep_name=cfg.sweep_name,
+        commit=git_commit(),
         choices={k: choices.get(k) for k in CHOICE_GROUPS if not (k in EMBEDDING_GROUPS and not lara)},
         hparams={k: OmegaConf.select(cfg, k, default=None) for k in HPARAM_KEYS if lara or not is_lara_key(k)},
         config=config,
