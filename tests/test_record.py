@@ -64,6 +64,24 @@ def test_result_neutral_keys_cover_their_sub_keys_and_never_count_as_changes():
     assert config_changes({"seed": 0}, {"seed": 0, "latents.logit_scale": 8.0}) == ["latents.logit_scale: (unset) -> 8.0"]
 
 
+def test_the_pretrained_encoder_s_cache_path_is_not_part_of_a_result(monkeypatch):
+    # A record restored from another machine (another LARA_CACHE) is the same config; the
+    # pretraining's own settings are not.
+    from helpers import compose
+    from lara.records import result_config
+    from lara.training.pretrain_encoder import UNKEYED
+
+    assert all(is_result_neutral(f"encoder_pretraining.{key}") for key in UNKEYED)
+    configs = []
+    for cache in ("/machine/a", "/machine/b"):
+        monkeypatch.setenv("LARA_CACHE", cache)
+        configs.append(result_config(compose(["trainability=pretrained_residual"])))
+    assert config_changes(*configs) == [] and configs[0]["encoder_pretraining.steps"] == 1500
+    assert not any(key.startswith("encoder_pretraining.cache_dir") for key in configs[0])
+    longer = result_config(compose(["trainability=pretrained_residual", "encoder_pretraining.steps=3000"]))
+    assert config_changes(configs[0], longer) == ["encoder_pretraining.steps: 1500 -> 3000"]
+
+
 def test_a_record_with_a_key_by_its_old_name_reads_as_today():
     old = {"seed": 0, "callbacks.image_every_n_val": 3}
     now = upgraded(old)

@@ -49,6 +49,9 @@ RESULT_NEUTRAL_KEYS = (
     "name", "sweep_name", "sweep", "launcher", "hydra", "logger", "trainer.enable_progress_bar",
     "data.cache_dir", "data.dataroot", "data.render_processes", "data.num_workers",
     "resume_finished", "existing_run", "max_minutes", "memory_limit_gib",
+    # Where the pretrained encoder is cached (LARA_CACHE: another machine, another path) and how
+    # often its pretraining logs: the two keys outside the checkpoint's cache key.
+    "encoder_pretraining.cache_dir", "encoder_pretraining.log_every",
     # The logging callbacks, and the old name of one (RENAMED_KEYS) that records made before it
     # hold. `callbacks.extra` is not neutral: an early stop is not.
     *(f"callbacks.{name}" for name in LOGGING_CALLBACKS), "callbacks.image_every_n_val",
