@@ -294,6 +294,11 @@ def test_the_findings_page_holds_every_sweep_and_names_those_without_runs(tmp_pa
     assert page.startswith("# Findings: the paper's claims on our runs\n")
     assert f"- Command: `python src/report.py --findings {multirun} --docs {tmp_path / 'docs'}`" in page
     assert page.endswith(text)
+    # from the run records kept beside the docs pages, the plain table elsewhere: the command says where
+    out = write_findings(multirun, tmp_path / "elsewhere", docs_dir=tmp_path / "docs", sweeps_dir=sweeps)
+    assert out["markdown"] == tmp_path / "elsewhere" / "findings.md"
+    assert (f"- Command: `python src/report.py --findings {multirun} --out {tmp_path / 'elsewhere'} "
+            f"--docs {tmp_path / 'docs'}`") in out["docs_page"].read_text()
 
 
 @pytest.mark.slow  # subprocess CLI runs

@@ -476,7 +476,8 @@ def write_findings(multirun_root: str | Path, out_dir: str | Path | None = None,
     markdown.write_text(text)
     page = None
     if docs_dir is not None:
-        command = f"python src/report.py --findings {root} --docs {docs_dir}"
+        out_arg = f" --out {out_dir}" if out_dir is not None else ""
+        command = f"python src/report.py --findings {root}{out_arg} --docs {docs_dir}"
         page = write_page(Path(docs_dir) / "findings.md", "Findings: the paper's claims on our runs",
                           [f"- Command: `{command}`"], text, "src/report.py --findings")
     return {"findings": judged, "without_runs": without_runs, "markdown": markdown, "docs_page": page}
