@@ -164,10 +164,9 @@ def _mixed_keys(runs: list[Run], keys: list[str]) -> str:
 def _config_differences(runs: list[Run]) -> list[str]:
     # Runs of one point trained by different code (records restored from another checkout's sweep,
     # lara.analysis.run_archive) share their overrides but may not share their config.
-    configs = [r.record.config for r in runs if r.record is not None and r.record.config]
-    changes = set()
-    for config in configs[1:]:
-        changes.update(config_changes(*(({k: v for k, v in c.items() if k != SEED_KEY}) for c in (configs[0], config))))
+    configs = [{k: v for k, v in r.record.config.items() if k != SEED_KEY}
+               for r in runs if r.record is not None and r.record.config]
+    changes = {change for config in configs[1:] for change in config_changes(configs[0], config)}
     return sorted(f"config {change}" for change in changes)
 
 

@@ -55,13 +55,9 @@ def archive_runs(root: str | Path, runs: list[Run], dest: str | Path) -> list[Pa
         if target.resolve() == run.path.resolve():
             archived.append(target)  # the report was made from the archive itself
             continue
-        target.mkdir(parents=True, exist_ok=True)
         data = run.record.to_dict()
         data.pop(RESTORED_KEY, None)  # archived again after a restore: the archive is where it lives
-        write_json(target / "metrics.json", data)
-        curves = run.path / CURVES_FILE
-        if curves.is_file():
-            shutil.copyfile(curves, target / CURVES_FILE)
+        _copy_point(run.path, data, target)
         archived.append(target)
     return archived
 
@@ -83,14 +79,19 @@ def restore_runs(archive: str | Path, root: str | Path) -> tuple[list[Path], lis
         if (target / "metrics.json").exists():
             kept.append(target)
             continue
-        target.mkdir(parents=True, exist_ok=True)
-        curves = path.parent / CURVES_FILE
-        if curves.is_file():
-            shutil.copyfile(curves, target / CURVES_FILE)
-        data = {**record.to_dict(), RESTORED_KEY: str(archive)}
-        write_json(target / "metrics.json", data)  # last: a restore cut short leaves no half point
+        _copy_point(path.parent, {**record.to_dict(), RESTORED_KEY: str(archive)}, target)
         restored.append(target)
     return restored, kept
+
+
+def _copy_point(source: Path, record: dict, target: Path) -> None:
+    """Write `record` as target/metrics.json beside a copy of source's curves. The record goes last:
+    a copy cut short leaves no metrics.json, so no half point passes for a finished one."""
+    target.mkdir(parents=True, exist_ok=True)
+    curves = source / CURVES_FILE
+    if curves.is_file():
+        shutil.copyfile(curves, target / CURVES_FILE)
+    write_json(target / "metrics.json", record)
 
 
 def provenance(runs: list[Run]) -> str | None:
