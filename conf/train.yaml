@@ -58,7 +58,9 @@ azimuth_bias:
   kappa: 0.0               # strength of the azimuth attention bias (0 = off, as the paper); trainability may change it
   learned: false           # learn kappa
   fade_steps: 0            # >0: scale the bias from 1 to 0 over this many steps
-encoder_pretraining: null  # trainability=pretrained_encoder: load the encoder src/pretrain_encoder.py cached for these settings
+# trainability=pretrained_encoder: load the encoder src/pretrain_encoder.py cached for these settings
+# (pretrained first when the cache has none)
+encoder_pretraining: null
 
 optim:
   lr: 2.0e-3

@@ -296,14 +296,69 @@ def test_the_recipe_loads_the_pretrained_encoder(pretrained):
     assert not torch.equal(fresh["fuse.0.0.weight"], saved["fuse.0.0.weight"])
 
 
-def test_other_pretraining_settings_are_not_found_and_say_how_to_pretrain(pretrained):
-    overrides = [o for o in pretrained[0] if not o.startswith("encoder_pretraining.steps=")]
-    cfg = compose(["experiment=tiny", "trainability=pretrained_encoder", *overrides, "encoder_pretraining.steps=3"])
-    with pytest.raises(FileNotFoundError, match=r"no pretrained encoder at .*python src/pretrain_encoder.py"):
-        tiny_model(cfg)
+def test_a_run_whose_encoder_is_not_cached_pretrains_it_first(pretrained, tmp_path, caplog):
+    """Other settings (3 steps instead of 2) into an empty cache: building the model pretrains
+    them, says so, and loads what it wrote; a second build finds the file and trains nothing."""
+    overrides = [o for o in pretrained[0] if not o.startswith(("encoder_pretraining.steps=",
+                                                              "encoder_pretraining.cache_dir="))]
+    cfg = compose(["experiment=tiny", "trainability=pretrained_encoder", *overrides, "encoder_pretraining.steps=3",
+                   f"encoder_pretraining.cache_dir={tmp_path}"])
+    with caplog.at_level("INFO", logger="lara.training.pretrain_encoder"):
+        model = tiny_model(cfg)
+    files = sorted(tmp_path.glob("*.pt"))
+    assert len(files) == 1 and files[0] != pretrained[1], files
+    assert "no pretrained encoder at" in caplog.text and "pretraining it now" in caplog.text
+    assert json.loads(files[0].with_suffix(".json").read_text())["settings"]["pretraining"]["steps"] == 3
+    saved = torch.load(files[0], weights_only=True)
+    assert all(torch.equal(model.encoder.state_dict()[k], v) for k, v in saved.items())
+    mtime = files[0].stat().st_mtime_ns
+    caplog.clear()
+    tiny_model(cfg)
+    assert files[0].stat().st_mtime_ns == mtime and "pretraining it now" not in caplog.text
     cfg = compose(["experiment=tiny", "trainability=pretrained_encoder", *pretrained[0], "encoder.checkpoint=/x.pt"])
     with pytest.raises(ValueError, match=r"encoder.checkpoint=/x.pt.*set encoder.checkpoint=null"):
         tiny_model(cfg)
+
+
+def test_a_second_process_waits_for_the_pretraining_under_way_and_reuses_it(pretrained, tmp_path):
+    """Two processes that need one encoder (DDP ranks, parallel sweep points) pretrain it once: while
+    the lock is held, a second pretrain_encoder waits; it then finds the checkpoint the holder wrote
+    (here: the test, which copies the fixture's file in) and does not train its own."""
+    import fcntl
+    import shutil
+
+    from lara.training.pretrain_encoder import checkpoint_path
+
+    overrides = [o for o in pretrained[0] if not o.startswith("encoder_pretraining.cache_dir=")]
+    cfg = compose(["experiment=tiny", "trainability=pretrained_encoder", *overrides,
+                   f"encoder_pretraining.cache_dir={tmp_path}"])
+    target = checkpoint_path(cfg.encoder, cfg.encoder_pretraining)
+    assert target.name == pretrained[1].name  # same settings, another cache
+    script = (
+        "import json, logging, sys; logging.basicConfig(level=logging.INFO, stream=sys.stderr)\n"
+        "from lara.training.pretrain_encoder import pretrain_encoder\n"
+        "e, p = json.loads(sys.argv[1]), json.loads(sys.argv[2])\n"
+        "print(json.dumps({'reused': pretrain_encoder(e, p)['reused']}))\n"
+    )
+    args = [json.dumps(OmegaConf.to_container(cfg[k], resolve=True)) for k in ("encoder", "encoder_pretraining")]
+    with open(target.with_name(f"{target.name}.lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        proc = subprocess.Popen([sys.executable, "-c", script, *args], cwd=tmp_path, text=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "PYTHONPATH": str(REPO / "src")})
+        waited = []
+        for line in proc.stderr:  # blocks until the child logs; it exits (EOF) if it does not wait
+            waited.append(line)
+            if "waiting for it" in line:
+                break
+        assert any("waiting for it" in line for line in waited), "".join(waited)[-3000:]
+        shutil.copy(pretrained[1].with_suffix(".json"), target.with_suffix(".json"))
+        shutil.copy(pretrained[1], target)
+        mtime = target.stat().st_mtime_ns
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err[-3000:]
+    assert json.loads(out.strip().splitlines()[-1]) == {"reused": True}
+    assert target.stat().st_mtime_ns == mtime  # not retrained over
 
 
 # ---- the named recipe -------------------------------------------------------------------------

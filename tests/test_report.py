@@ -205,17 +205,23 @@ def test_docs_page_says_how_and_where_the_table_was_made(embedding_sweep, tmp_pa
     from lara.analysis.docs_page import write_docs_page
     from lara.analysis.runs import load_runs
 
-    for run in embedding_sweep.rglob("metrics.json"):  # every point ran with logger=csv and took 2 min
+    # every point ran with logger=csv and took 2 min; three recorded when: two side by side
+    # (00:00-00:02, 00:01-00:03), one in another session (05:00-05:02), so the machine was busy 5 min
+    spans = [("00:00", "00:02"), ("00:01", "00:03"), ("05:00", "05:02"), (None, None)]
+    for run, (start, end) in zip(sorted(embedding_sweep.rglob("metrics.json")), spans, strict=True):
         data = json.loads(run.read_text())
         data["overrides"] = [*data["overrides"], "logger=csv"]
         data["wall_time_s"] = 120.0
+        if start:
+            data["started_at"], data["ended_at"] = f"2026-12-24T{start}:00+00:00", f"2026-12-24T{end}:00+00:00"
         run.write_text(json.dumps(data))
     result = write_report(embedding_sweep, tmp_path / "out", docs_dir=tmp_path / "docs")
     page = result["docs_page"]
     assert page == tmp_path / "docs" / "input_embeddings.md"
     text = page.read_text()
     assert "- Command: `python src/train.py -m sweep=input_embeddings logger=csv`" in text
-    assert "- Wall time: 8 min in all (4 runs, 2.0-2.0 min each)" in text
+    assert "- Wall time: 8 min summed over 4 runs (2.0-2.0 min each); the 3 runs that recorded when they ran " \
+           "kept the machine busy 5 min (runs side by side counted once)" in text
     assert re.search(r"- Commit: `[0-9a-f]{40}", text) and "- Machine: " in text and " cores" in text
     report = (tmp_path / "out" / "report.md").read_text()
     assert text.endswith("not this page.\n\n" + report.lstrip("\n"))  # the report itself, after a blank line
@@ -250,7 +256,7 @@ def test_another_sweep_of_the_same_grid_stands_beside_ours(embedding_sweep, tmp_
     page = out["docs_page"].read_text()
     assert f"--docs {tmp_path / 'docs'} --beside {twin}`" in page
     assert "- Beside it, `input_embeddings_cpu`: `python src/train.py -m sweep=input_embeddings_cpu logger=csv`; " \
-           "wall time 30 min in all (3 runs, 10.0-10.0 min each)" in page
+           "wall time 30 min summed over 3 runs (10.0-10.0 min each); the runs did not record when they ran" in page
 
 
 def test_a_sweep_of_another_grid_cannot_stand_beside(embedding_sweep, tmp_path):

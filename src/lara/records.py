@@ -16,6 +16,7 @@ dashboards) start in the time Python takes, not torch's.
 from __future__ import annotations
 
 import copy
+import datetime as dt
 import json
 import math
 from dataclasses import asdict, dataclass, field, fields
@@ -220,6 +221,11 @@ def _read(path: Path, required: tuple[str, ...]) -> dict:
     return data
 
 
+def utc_iso(seconds: float) -> str:
+    """A time.time() as UTC ISO 8601 to the second: how a record says when a run started and ended."""
+    return dt.datetime.fromtimestamp(seconds, dt.timezone.utc).isoformat(timespec="seconds")
+
+
 @dataclass
 class RunRecord:
     """metrics.json of a training run. Fields are in the file's key order; all but status are optional."""
@@ -250,6 +256,8 @@ class RunRecord:
     batchnorm_samples: int | None = None  # samples a batch-norm layer normalises over per forward (official code: 8)
     recipe_differences: dict | None = None  # keys where the run differs from its experiment alone (None: no experiment)
     commit: str | None = None  # the checkout that trained it (lara.paths.git_commit); None: made before it was recorded
+    started_at: str | None = None  # this attempt's start and end, UTC ISO 8601 (None: killed, or made before
+    ended_at: str | None = None  # they were recorded): a sweep page merges them into the machine's busy time
     extra: dict = field(default_factory=dict)  # keys this version does not know, kept as read
 
     @property

@@ -60,11 +60,37 @@ def sweep_command(name: str, runs: list[Run]) -> str:
     return " ".join(["python src/train.py -m", f"sweep={shared.get('sweep', name)}", *extra])
 
 
+def busy_minutes(runs: list[Run]) -> tuple[float, int] | None:
+    """(minutes, runs): how long the machine was busy with the runs that recorded their start and
+    end, the union of their [started_at, ended_at] (runs side by side count once, the gaps
+    between sessions not at all); None when no run recorded both."""
+    spans = sorted((dt.datetime.fromisoformat(r.record.started_at), dt.datetime.fromisoformat(r.record.ended_at))
+                   for r in runs if r.record and r.record.started_at and r.record.ended_at)
+    if not spans:
+        return None
+    busy, (start, end) = 0.0, spans[0]
+    for s, e in spans[1:]:
+        if s > end:  # a gap: the merged span so far is closed
+            busy, start = busy + (end - start).total_seconds(), s
+        end = max(end, e)
+    return (busy + (end - start).total_seconds()) / 60, len(spans)
+
+
 def wall_time(runs: list[Run]) -> str:
+    """The runs' summed wall time and the machine's busy time: with points side by side the first
+    is larger, and a reader planning a sweep needs both."""
     times = [r.record.wall_time_s for r in runs if r.record and r.record.wall_time_s]
     if not times:
         return "not recorded"
-    return f"{sum(times) / 60:.0f} min in all ({len(times)} runs, {min(times) / 60:.1f}-{max(times) / 60:.1f} min each)"
+    text = (f"{sum(times) / 60:.0f} min summed over {len(times)} runs "
+            f"({min(times) / 60:.1f}-{max(times) / 60:.1f} min each)")
+    busy = busy_minutes(runs)
+    if busy is None:
+        return text + "; the runs did not record when they ran, so the machine's busy time is not known"
+    minutes, counted = busy
+    who = "the machine was busy" if counted == len(times) else \
+        f"the {counted} runs that recorded when they ran kept the machine busy"
+    return text + f"; {who} {minutes:.0f} min (runs side by side counted once)"
 
 
 def write_page(path: str | Path, title: str, header: list[str], body: str, written_by: str,

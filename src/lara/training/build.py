@@ -54,11 +54,12 @@ def build_model(cfg: DictConfig, *, num_cameras: int, grid: BevGrid, num_outputs
     try:
         encoder_cfg = cfg.encoder
         if cfg.get("encoder_pretraining") is not None:
-            # trainability=pretrained_encoder: the encoder src/pretrain_encoder.py cached for these settings.
-            from lara.training.pretrain_encoder import find_checkpoint
+            # trainability=pretrained_encoder: the encoder src/pretrain_encoder.py cached for these
+            # settings, pretrained first when the cache has none.
+            from lara.training.pretrain_encoder import ensure_checkpoint
 
             encoder_cfg = {**OmegaConf.to_container(cfg.encoder, resolve=True),
-                           "checkpoint": str(find_checkpoint(cfg.encoder, cfg.encoder_pretraining))}
+                           "checkpoint": str(ensure_checkpoint(cfg.encoder, cfg.encoder_pretraining))}
         parts = {"encoder": instantiate(encoder_cfg)}
         if model_target(cfg) == LARA_TARGET:
             parts["input_embedding"] = build_input_embedding(cfg.input_emb, num_cameras)

@@ -7,8 +7,8 @@ geometry and no calibration: for every pixel of every camera image, does it show
 ReLU -> conv1x1, logits upsampled bilinearly to the image) is trained with it by BCE and then
 dropped. What is kept is the encoder's state dict (backbone and fusion convs), at a path keyed
 by a hash of every setting that changes it (`checkpoint_path`): a second call with the same
-settings finds it and trains nothing. `trainability=pretrained_encoder` loads it
-(`find_checkpoint`, lara.training.build).
+settings finds it and trains nothing. `trainability=pretrained_encoder` loads it, and a training
+run that finds none pretrains it first (`ensure_checkpoint`, lara.training.build).
 
 The images are SimScenes train-split samples of the BEV training's data seed, indices
 0..num_samples-1 for training and the next eval_samples for the mask IoU it reports: never a
@@ -17,11 +17,13 @@ val or test sample.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import logging
 import os
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -78,17 +80,31 @@ def checkpoint_path(encoder_cfg, pretraining) -> Path:
     return Path(_plain(pretraining)["cache_dir"]).expanduser() / name
 
 
-def find_checkpoint(encoder_cfg, pretraining) -> Path:
-    """The cached checkpoint of these settings; a clear error with the command when there is none."""
+def ensure_checkpoint(encoder_cfg, pretraining) -> Path:
+    """The cached checkpoint of these settings, pretrained now when there is none (what
+    `python src/pretrain_encoder.py` with the same settings would make), so a run of the recipe
+    needs no step before it. Logged as it goes: about 3 minutes on 2 cores for the CPU recipe."""
     path = checkpoint_path(encoder_cfg, pretraining)
     if not path.is_file():
-        raise FileNotFoundError(
-            f"encoder_pretraining: no pretrained encoder at {path} for these encoder and encoder_pretraining "
-            "settings. Pretrain it once with `python src/pretrain_encoder.py` and the same encoder=... and "
-            "encoder_pretraining.*=... overrides as this run (it is also read to rebuild such a run's "
-            "checkpoint for evaluation, whose own weights then replace it)."
-        )
+        log.warning("encoder_pretraining: no pretrained encoder at %s for these settings; pretraining it now "
+                    "(python src/pretrain_encoder.py with the same encoder=... and encoder_pretraining.*=... "
+                    "makes the same file; cached for every later run)", path)
+        pretrain_encoder(encoder_cfg, pretraining)
     return path
+
+
+@contextmanager
+def _one_pretraining_at_a_time(path: Path):
+    """An exclusive flock on <path>.lock: a second process (a DDP rank, a parallel sweep point)
+    waits for the first one's pretraining and then finds its checkpoint instead of training its own."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(f"{path.name}.lock"), "a") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            log.info("encoder pretraining: another process is pretraining %s; waiting for it", path.name)
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        yield  # the kernel drops the lock when the file closes, however the holder ends
 
 
 def mask_head(in_channels: int, hidden: int) -> nn.Sequential:
@@ -190,14 +206,31 @@ def pretrain_encoder(encoder_cfg, pretraining) -> dict:
     encoder_cfg, pretraining = _plain(encoder_cfg), _plain(pretraining)
     path = checkpoint_path(encoder_cfg, pretraining)
     record_path = path.with_suffix(".json")
-    if path.is_file():
-        record = json.loads(record_path.read_text()) if record_path.is_file() else {"path": str(path)}
-        return {**record, "reused": True}
-    encoder, summary = _train(encoder_cfg, pretraining)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    torch.save({k: v.contiguous() for k, v in encoder.state_dict().items()}, tmp)
-    os.replace(tmp, path)  # atomic: a half-written checkpoint is never found
-    record = {"path": str(path), "settings": pretraining_settings(encoder_cfg, pretraining), **summary}
-    record_path.write_text(json.dumps(record, indent=1))
+    with _one_pretraining_at_a_time(path):
+        if path.is_file():
+            return {**_cached_record(path, record_path), "reused": True}
+        encoder, summary = _train(encoder_cfg, pretraining)
+        record = {"path": str(path), "settings": pretraining_settings(encoder_cfg, pretraining), **summary}
+        # the record first, then the checkpoint, each atomically: a found checkpoint always has its record
+        _replace_atomically(record_path, lambda tmp: tmp.write_text(json.dumps(record, indent=1)))
+        weights = {k: v.contiguous() for k, v in encoder.state_dict().items()}
+        _replace_atomically(path, lambda tmp: torch.save(weights, tmp))
     return {**record, "reused": False}
+
+
+def _cached_record(path: Path, record_path: Path) -> dict:
+    """The record kept beside a cached checkpoint; only its path when it is missing or unreadable
+    (the checkpoint is still used: the record only reports how it was made)."""
+    try:
+        return json.loads(record_path.read_text())
+    except FileNotFoundError:
+        return {"path": str(path)}
+    except (OSError, ValueError) as e:
+        log.warning("encoder pretraining: cannot read %s (%s); using %s without its record", record_path, e, path)
+        return {"path": str(path)}
+
+
+def _replace_atomically(path: Path, write) -> None:
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
+    write(tmp)
+    os.replace(tmp, path)

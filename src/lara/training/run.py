@@ -29,7 +29,7 @@ from lara.training.checkpoints import SIGTERM_EXIT, check_checkpoint, sigterm_en
 from lara.hydra_context import hydra_context
 from lara.training.fit import build, finish_wandb, fit
 from lara.recipe import recipe_differences
-from lara.records import CHOICE_GROUPS, HPARAM_KEYS, RunRecord, result_config
+from lara.records import CHOICE_GROUPS, HPARAM_KEYS, RunRecord, result_config, utc_iso
 from lara.run_summary import print_summary
 
 log = logging.getLogger(__name__)
@@ -97,6 +97,7 @@ def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, mu
     # wall_time_s counts the earlier attempts this run continues, so a sweep page gives what a point
     # cost, not its last attempt; fit_time_s stays this attempt's.
     start = time.time() - (earlier_s or 0.0)
+    record.started_at = utc_iso(time.time())
     try:
         dm, module = build(cfg, choices)
     except BaseException as e:  # noqa: BLE001 - a finished run (or an unreadable record) is left as it was
@@ -120,7 +121,7 @@ def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, mu
         return _failed(record, e, start, metrics_path, multirun, write=True)
     finally:
         finish_wandb()
-    record.wall_time_s = time.time() - start
+    record.wall_time_s, record.ended_at = time.time() - start, utc_iso(time.time())
     record.write(metrics_path)
     if rank_zero_only.rank == 0:
         print_summary(record.to_dict(), title=f"{cfg.name}: {output_dir}")
@@ -163,6 +164,7 @@ def _failed(record: RunRecord, e: BaseException, start: float, metrics_path: Pat
         # an interrupted run that wrote a checkpoint keeps that checkpoint's step, epoch and wall time:
         # what a re-run continues from (the work after it is done again)
         record.wall_time_s = time.time() - start
+    record.ended_at = utc_iso(time.time())
     if write:
         metrics_path.parent.mkdir(parents=True, exist_ok=True)
         record.write(metrics_path)
