@@ -2,7 +2,7 @@
 
 Two processes into one dir, a damaged metrics.json, the interrupted record against its
 last.ckpt, SIGTERM during validation and test (exit 143, then the same metrics as an
-uninterrupted run), the README's commands on the best checkpoint, one line for a user's error.
+uninterrupted run), a stopped joblib sweep whose workers end with it, the README's commands on the best checkpoint, one line for a user's error.
 """
 
 from __future__ import annotations
@@ -278,6 +278,62 @@ def test_each_user_error_is_one_line_without_a_traceback(tmp_path):
         code, out, err = finish(start(args, tmp_path, script))
         assert code == 1 and message in err, (script, args, err[-3000:])
         assert "Traceback" not in err and "Traceback" not in out, (script, args, err[-3000:])
+
+
+def _alive(pid: int) -> bool:
+    """A process that still runs (a zombie, dead but not yet reaped by its new parent, does not)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+@pytest.mark.slow  # a joblib sweep in a subprocess, stopped twice
+@pytest.mark.parametrize("stopped", ["every process", "the sweep's process alone"])
+def test_a_stopped_joblib_sweep_ends_its_points_and_starts_no_other(tmp_path, stopped):
+    """SIGTERM to the whole sweep (scancel, timeout, kill -- -PGID), or to its own process alone:
+    the two running points are recorded interrupted, their workers end, and no third point starts.
+    loky catches a task's SystemExit and hands the worker its next point, and a worker whose parent
+    died trains on, orphaned: both happened on this machine before the workers ended themselves."""
+    sweep = tmp_path / "sweep"
+    args = ["-m", "experiment=tiny", "launcher=joblib", "hydra.launcher.n_jobs=2", "seed=0,1,2,3", "logger=none",
+            "trainer.max_epochs=1000", "trainer.max_steps=4000", "trainer.enable_progress_bar=false",
+            f"hydra.sweep.dir={sweep}"]
+    env = {"WANDB_MODE": "disabled", "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(tmp_path),
+           "PYTHONPATH": str(REPO / "src")}
+    with open(tmp_path / "log", "w") as log:  # a file, not a pipe: nobody reads a pipe while it trains
+        proc = subprocess.Popen([sys.executable, str(REPO / "src" / "train.py"), *args], cwd=tmp_path, env=env,
+                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    workers: dict[str, int] = {}
+    try:
+        end = time.time() + 300
+        while len(workers) < 2:  # both points running: a record that says so, and the lock's pid
+            assert proc.poll() is None and time.time() < end, (tmp_path / "log").read_text()[-3000:]
+            for run in sweep.glob("*seed=*"):
+                try:
+                    if record(run)["status"] == "running":
+                        workers[run.name] = json.loads((run / LOCK_NAME).read_text())["pid"]
+                except (OSError, ValueError, KeyError):
+                    pass  # not written yet
+            time.sleep(0.2)
+        if stopped == "every process":
+            os.killpg(proc.pid, signal.SIGTERM)
+        else:
+            proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+        end = time.time() + 120
+        while any(_alive(pid) for pid in workers.values()) and time.time() < end:
+            time.sleep(0.2)
+        still = [name for name, pid in workers.items() if _alive(pid)]
+        assert not still, f"the workers of {still} still train after the sweep was stopped"
+        runs = {run.name: record(run)["status"] for run in sweep.glob("*seed=*") if (run / "metrics.json").is_file()}
+        assert runs == dict.fromkeys(workers, "interrupted"), (runs, (tmp_path / "log").read_text()[-3000:])
+    finally:
+        for pid in workers.values():  # a failed test leaves no process training
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
 
 
 def test_a_checkpoint_that_changed_between_the_decision_and_the_load_is_refused():

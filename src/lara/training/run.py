@@ -5,14 +5,21 @@ a run that fails there leaves a finished run's files as they were. From then on 
 loses its outcome: metrics.json is written with status "running", then "ok", "capped",
 "interrupted" (SIGTERM, Ctrl-C, a cluster's requeue: last.ckpt holds the state to continue from)
 or "failed" (with the error). In a Hydra multirun a failed point returns normally so the sweep
-goes on; a single run re-raises, and an interrupted run always ends the process non-zero.
+goes on; a single run re-raises, and an interrupted run always ends the process non-zero (a
+sweep worker's process too, and a worker whose sweep process is gone stops its point as on SIGTERM).
 """
 
 from __future__ import annotations
 
 import logging
+import multiprocessing
+import os
+import signal
+import sys
+import threading
 import time
 import traceback
+from contextlib import contextmanager
 from pathlib import Path
 
 from lightning.pytorch.utilities import rank_zero_only
@@ -52,10 +59,54 @@ def _checked(cfg: DictConfig) -> Path | None:
 def train(cfg: DictConfig) -> RunRecord:
     output_dir, choices, overrides, multirun = hydra_context()
     ckpt_path = _checked(cfg)
-    # One writer per run dir, for the run's whole life (DDP ranks > 0 share rank 0's dir); SIGTERM
-    # before or between Lightning's stages ends the run as one inside them does (interrupted, 143).
-    with hold_run_dir(output_dir, enabled=rank_zero_only.rank == 0), sigterm_ends_the_run():
-        return _train(cfg, output_dir, choices, overrides, multirun, ckpt_path)
+    # A process started by multiprocessing: a worker of Hydra's joblib launcher (loky), a spawned
+    # DDP rank. None in a process of its own (a plain run, a submitit job, a subprocess DDP rank).
+    parent = getattr(multiprocessing.parent_process(), "pid", None)
+    try:
+        if parent is not None and os.getppid() != parent:  # re-parented: the sweep that handed it this point is gone
+            raise SystemExit(f"{output_dir}: not started, its sweep's process is gone (this worker outlived it); "
+                             "re-run the sweep command to continue the sweep")
+        # One writer per run dir, for the run's whole life (DDP ranks > 0 share rank 0's dir); SIGTERM
+        # before or between Lightning's stages ends the run as one inside them does (interrupted, 143).
+        with hold_run_dir(output_dir, enabled=rank_zero_only.rank == 0), sigterm_ends_the_run(), \
+                _stopped_when_gone(parent):
+            return _train(cfg, output_dir, choices, overrides, multirun, ckpt_path)
+    except SystemExit as e:
+        if parent is None:
+            raise
+        # loky catches a task's SystemExit and gives the worker the next point, so an interrupted
+        # sweep (SIGTERM to its processes: scancel, timeout, kill) would go on training points
+        # without its parent: the worker ends here instead, with the run's exit code.
+        if not isinstance(e.code, int):
+            log.error("%s", e.code)
+        logging.shutdown()
+        sys.stdout.flush(), sys.stderr.flush()
+        os._exit(e.code if isinstance(e.code, int) and e.code else 1)
+
+
+@contextmanager
+def _stopped_when_gone(parent: int | None, every_s: float = 1.0):
+    """While the block runs, SIGTERM this process once `parent` is gone (the sweep's own process was
+    killed alone): the point then ends as on SIGTERM, recorded interrupted with a checkpoint to
+    continue from, instead of training on, orphaned, beside the re-run that the user starts next."""
+    if parent is None:
+        yield
+        return
+    done = threading.Event()
+
+    def watch() -> None:
+        while not done.wait(every_s):
+            if os.getppid() != parent:
+                log.warning("the sweep's process (pid %d) is gone: stopping this point as on SIGTERM", parent)
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+
+    watcher = threading.Thread(target=watch, name="lara-parent-watch", daemon=True)
+    watcher.start()
+    try:
+        yield
+    finally:
+        done.set()
 
 
 def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, multirun: bool,
