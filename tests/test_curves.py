@@ -5,10 +5,10 @@ import json
 from lara.analysis.curves import curves_markdown, plot_curves, sweep_curves
 
 
-def fake_run(root, name, overrides, rows):
+def fake_run(root, name, overrides, rows, status="ok"):
     d = root / name
     d.mkdir(parents=True)
-    (d / "metrics.json").write_text(json.dumps({"status": "ok", "overrides": overrides}))
+    (d / "metrics.json").write_text(json.dumps({"status": status, "overrides": overrides}))
     lines = ["epoch,step,train/loss,val/iou,val/prob_gap"]
     lines += [f"0,{s},0.5,," for s, _ in rows]  # training rows carry no val metrics
     lines += [f"0,{s},,{iou},{iou / 2}" for s, iou in rows]
@@ -60,3 +60,13 @@ def test_curves_follow_the_report_row_order(tmp_path):
     assert list(sweep_curves(tmp_path, "val/iou")) == ["latents.N=32", "latents.N=128", "latents.N=256"]
     rows = [line.split(" ")[1] for line in curves_markdown(tmp_path).splitlines() if line.startswith("| latents.N=")]
     assert rows == ["latents.N=32", "latents.N=128", "latents.N=256"] * 2  # val/iou table, then prob_gap
+
+
+def test_curves_are_over_the_finished_runs_the_table_counts(tmp_path):
+    """A point still running (or killed, or failed) would add a seed to the early steps only."""
+    fake_run(tmp_path, "a0", ["trainability=paper", "seed=0"], [(99, 0.0), (199, 0.1)])
+    fake_run(tmp_path, "a1", ["trainability=paper", "seed=1"], [(99, 0.6)], status="running")
+    fake_run(tmp_path, "a2", ["trainability=paper", "seed=2"], [(99, 0.8)], status="failed")
+    fake_run(tmp_path, "b0", ["trainability=all", "seed=0"], [(99, 0.4)])
+    assert sweep_curves(tmp_path, "val/iou")["trainability=paper"] == {99: [0.0], 199: [0.1]}
+    assert "| trainability=paper (n=1) | 0.000 | 0.100 |" in curves_markdown(tmp_path)

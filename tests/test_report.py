@@ -222,6 +222,12 @@ def test_docs_page_says_how_and_where_the_table_was_made(embedding_sweep, tmp_pa
     assert "- Command: `python src/train.py -m sweep=input_embeddings logger=csv`" in text
     assert "- Wall time: 8 min summed over 4 runs (2.0-2.0 min each); the 3 runs that recorded when they ran " \
            "kept the machine busy 5 min (runs side by side counted once)" in text
+    # a point still running: its partial time is left out of both figures, and the page says so
+    running = sorted(embedding_sweep.rglob("metrics.json"))[2]
+    running.write_text(json.dumps({**json.loads(running.read_text()), "status": "running", "ended_at": None}))
+    text = write_report(embedding_sweep, tmp_path / "out", docs_dir=tmp_path / "docs")["docs_page"].read_text()
+    assert "- Wall time: 6 min summed over 3 runs (2.0-2.0 min each); 1 recorded as running (or killed) not " \
+           "counted; the 2 runs that recorded when they ran kept the machine busy 3 min" in text
     assert re.search(r"- Commit: `[0-9a-f]{40}", text) and "- Machine: " in text and " cores" in text
     report = (tmp_path / "out" / "report.md").read_text()
     assert text.endswith("not this page.\n\n" + report.lstrip("\n"))  # the report itself, after a blank line

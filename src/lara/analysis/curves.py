@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lara.analysis.runs import load_runs, placed, setting_of, setting_sort_key, swept_keys
+from lara.analysis.runs import counted_statuses, load_runs, placed, setting_of, setting_sort_key, swept_keys
 
 CURVE_METRICS = ("val/iou", "val/prob_gap")
 
@@ -31,8 +31,10 @@ def read_curve(csv_path: Path, metric: str) -> dict[int, float]:
 
 def sweep_curves(root, metric: str) -> dict[str, dict[int, list[float]]]:
     """{setting label: {step: [value per seed]}} for the sweep under `root`, in the report's row
-    order (numbers ascending: N = 32 before 128)."""
-    runs = [r for r in placed(load_runs(root)) if (r.path / "metrics.csv").is_file()]
+    order (numbers ascending: N = 32 before 128). The runs the table's means are over (status ok):
+    a point still running would add seeds to the early steps only."""
+    runs = [r for r in placed(load_runs(root)) if r.status in counted_statuses(False)
+            and (r.path / "metrics.csv").is_file()]
     keys = swept_keys(runs)
     by_setting: dict[tuple, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
     for run in runs:

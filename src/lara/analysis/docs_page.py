@@ -79,12 +79,15 @@ def busy_minutes(runs: list[Run]) -> tuple[float, int] | None:
 def wall_time(runs: list[Run]) -> str:
     """The runs' summed wall time and the machine's busy time: with points side by side the first
     is larger, and a reader planning a sweep needs both."""
-    times = [r.record.wall_time_s for r in runs if r.record and r.record.wall_time_s]
+    ended = [r for r in runs if r.record and r.record.status != "running"]  # a running point's time is partial
+    times = [r.record.wall_time_s for r in ended if r.record.wall_time_s]
     if not times:
         return "not recorded"
     text = (f"{sum(times) / 60:.0f} min summed over {len(times)} runs "
             f"({min(times) / 60:.1f}-{max(times) / 60:.1f} min each)")
-    busy = busy_minutes(runs)
+    if running := len([r for r in runs if r.record and r.record.status == "running"]):
+        text += f"; {running} recorded as running (or killed) not counted"
+    busy = busy_minutes(ended)
     if busy is None:
         return text + "; the runs did not record when they ran, so the machine's busy time is not known"
     minutes, counted = busy
