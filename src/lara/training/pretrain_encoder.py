@@ -21,7 +21,6 @@ import fcntl
 import hashlib
 import json
 import logging
-import os
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -32,6 +31,7 @@ import torch.nn.functional as F
 from hydra.utils import instantiate
 from torch import nn
 
+from lara.atomic import atomic_write, read_json, write_json
 from lara.data.batch import IMAGENET_MEAN, IMAGENET_STD
 from lara.data.simscenes.camera_masks import camera_mask_arrays
 from lara.data.simscenes.dataset import RENDER_VERSION, SimScenes
@@ -212,25 +212,16 @@ def pretrain_encoder(encoder_cfg, pretraining) -> dict:
         encoder, summary = _train(encoder_cfg, pretraining)
         record = {"path": str(path), "settings": pretraining_settings(encoder_cfg, pretraining), **summary}
         # the record first, then the checkpoint, each atomically: a found checkpoint always has its record
-        _replace_atomically(record_path, lambda tmp: tmp.write_text(json.dumps(record, indent=1)))
+        write_json(record_path, record, indent=1)
         weights = {k: v.contiguous() for k, v in encoder.state_dict().items()}
-        _replace_atomically(path, lambda tmp: torch.save(weights, tmp))
+        atomic_write(path, lambda fh: torch.save(weights, fh))
     return {**record, "reused": False}
 
 
 def _cached_record(path: Path, record_path: Path) -> dict:
     """The record kept beside a cached checkpoint; only its path when it is missing or unreadable
     (the checkpoint is still used: the record only reports how it was made)."""
-    try:
-        return json.loads(record_path.read_text())
-    except FileNotFoundError:
-        return {"path": str(path)}
-    except (OSError, ValueError) as e:
-        log.warning("encoder pretraining: cannot read %s (%s); using %s without its record", record_path, e, path)
-        return {"path": str(path)}
-
-
-def _replace_atomically(path: Path, write) -> None:
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    write(tmp)
-    os.replace(tmp, path)
+    record = read_json(record_path)
+    if record is None and record_path.exists():
+        log.warning("encoder pretraining: cannot read %s; using %s without its record", record_path, path)
+    return record if isinstance(record, dict) else {"path": str(path)}
