@@ -27,6 +27,9 @@ max_minutes: null          # optional wall-clock cap on training: stops cleanly,
 run_test: true             # evaluate the best checkpoint on the test split after fit
 ckpt_path: null            # resume training from this Lightning checkpoint
 resume_finished: true      # in a sweep, skip a point whose output dir already has status ok and the same config
+reuse_runs_from: []        # in a sweep, dirs (multirun/<sweep>, docs/results/runs/<sweep>) where a point with no run of
+                           # its own takes a copy of a finished run of exactly its config instead of training it
+                           # (lara.training.shared_runs): sweep files that share another sweep's reference row set it
 existing_run: refuse       # a single run into a dir that holds a finished run: refuse | continue | rerun | overwrite
 fail_for_test: false       # tests: raise right after setup to exercise the failure path
 matmul_precision: high     # torch.set_float32_matmul_precision (TF32 on Ampere+ GPUs)
@@ -108,7 +111,8 @@ hydra:
         # Keys that do not change a point's result stay out of its dir name, so re-running a sweep
         # with another logger or without progress bars still finds (and skips) its finished points.
         exclude_keys: [sweep, launcher, hydra.sweep.dir, data.dataroot, logger, logger.mode,
-                       trainer.enable_progress_bar, hydra.launcher.partition, resume_finished, memory_limit_gib]
+                       trainer.enable_progress_bar, hydra.launcher.partition, resume_finished, memory_limit_gib,
+                       reuse_runs_from]
   job_logging:
     root:
       level: INFO

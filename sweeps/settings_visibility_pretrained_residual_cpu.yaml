@@ -3,13 +3,17 @@
 # (trainability=pretrained_residual: the pretrained encoder, the residual decoder, AdamW 1e-3;
 # docs/trainability.md). The paper's Setting 1 / 2 grids are out of a CPU budget: only the visibility rule is reproduced (the paper column shows its Setting 2 numbers).
 #   python src/pretrain_encoder.py      # once: the recipe's pretrained encoder, about 3 min (cached)
-#   python src/train.py -m sweep=settings_visibility_pretrained_residual_cpu logger=csv    # 6 points
+#   python src/train.py -m sweep=settings_visibility_pretrained_residual_cpu logger=csv    # 6 points, 3 trained (3 copied from the input-embedding sweep when it has them)
 #   python src/report.py multirun/settings_visibility_pretrained_residual_cpu --docs docs/results
 # The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/settings_visibility_pretrained_residual_cpu.yaml
 defaults:
   - override /trainability: pretrained_residual
 sweep_name: settings_visibility_pretrained_residual_cpu
 # The CPU demo's 3,000 steps (trainer/default.yaml), no bias at any step.
+# Its data.min_visibility=1 points are the input-embedding sweep's `rays` points (same config, seed by seed): a point
+# finds that sweep's finished run and takes a copy instead of training it again (lara.training.shared_runs;
+# the page says which runs were copied); a point with no such run trains as any other.
+reuse_runs_from: [multirun/input_embeddings_pretrained_residual_cpu, docs/results/runs/input_embeddings_pretrained_residual_cpu]
 
 hydra:
   sweep:

@@ -332,3 +332,30 @@ def test_geometry_free_sweeps_leave_no_bias_at_evaluation(path):
         bias = cfg.azimuth_bias
         assert bias.kappa == 0 or 0 < bias.fade_steps < cfg.trainer.max_steps, (path.name, point)
         assert not bias.learned
+
+
+SHARING_SWEEPS = [p for p in SWEEPS if OmegaConf.load(p).get("reuse_runs_from")]
+
+
+@pytest.mark.parametrize("path", SHARING_SWEEPS, ids=lambda p: p.stem)
+def test_a_sweep_that_reuses_another_sweeps_runs_has_a_point_of_the_same_config(path):
+    """reuse_runs_from names sweeps whose grid, at seed 0, holds a point of exactly this sweep's config
+    at some point of seed 0 (lara.training.shared_runs copies only such a run): a default changed on
+    one side would otherwise make every point train again, silently."""
+    from lara.records import config_changes, result_config
+
+    def configs(sweep: Path) -> dict[str, dict]:
+        grid = {k: v for k, v in grid_of(sweep).items() if k != "seed"}
+        assert len(grid) == 1, f"{sweep.stem}: one swept key besides the seed"
+        (key, values), = grid.items()
+        return {f"{key}={v}": result_config(compose_train([f"sweep={sweep.stem}", "seed=0", f"{key}={v}"]))
+                for v in values}
+
+    dirs = OmegaConf.load(path).reuse_runs_from
+    sources = {Path(d).name for d in dirs}
+    assert all(d.startswith(("multirun/", "docs/results/runs/")) for d in dirs), dirs
+    mine = configs(path)
+    for source in sources:
+        theirs = configs(REPO / "sweeps" / f"{source}.yaml")
+        same = [(a, b) for a, ca in mine.items() for b, cb in theirs.items() if not config_changes(cb, ca)]
+        assert len(same) == 1, f"{path.stem} and {source}: points of one config {same}"

@@ -151,6 +151,11 @@ def config_problems(cfg: DictConfig) -> list[str]:
     _check_callbacks(p)
     _check_distance_bands(p)
     _check_cache_dir(p)
+    reuse = p.get("reuse_runs_from")
+    if reuse is not _ABSENT and reuse is not None and not (
+            isinstance(reuse, ListConfig) and all(isinstance(d, str) and d for d in reuse)):
+        p.add("reuse_runs_from", reuse, "must be a list of dirs, e.g. [multirun/<sweep>, docs/results/runs/<sweep>] "
+              "([]: a sweep point never copies another sweep's run)")
     if lara:  # the estimate counts LaRa's attention scores
         _check_step_memory(p, grid_shape)
     return p.lines

@@ -49,7 +49,7 @@ LOGGING_CALLBACKS = {
 RESULT_NEUTRAL_KEYS = (
     "name", "sweep_name", "sweep", "launcher", "hydra", "logger", "trainer.enable_progress_bar",
     "data.cache_dir", "data.dataroot", "data.render_processes", "data.num_workers",
-    "resume_finished", "existing_run", "max_minutes", "memory_limit_gib",
+    "resume_finished", "reuse_runs_from", "existing_run", "max_minutes", "memory_limit_gib",
     # Where the pretrained encoder is cached (LARA_CACHE: another machine, another path) and how
     # often its pretraining logs: the two keys outside the checkpoint's cache key.
     "encoder_pretraining.cache_dir", "encoder_pretraining.log_every",
@@ -219,6 +219,11 @@ def _read(path: Path, required: tuple[str, ...]) -> dict:
         keys = sorted(data) if isinstance(data, dict) else type(data).__name__
         raise ValueError(f"{path}: missing {' or '.join(repr(k) for k in required)} (keys: {keys})")
     return data
+
+
+# Keys a copied metrics.json adds to the record it copies (kept in RunRecord.extra): where it came from.
+RESTORED_KEY = "restored_from"  # restored from a run archive (lara.analysis.run_archive): the archive dir
+SHARED_KEY = "shared_from"  # copied from another sweep's identical run (lara.training.shared_runs): its run dir
 
 
 def utc_iso(seconds: float) -> str:

@@ -15,7 +15,7 @@ import os
 import platform
 from pathlib import Path
 
-from lara.analysis.run_archive import archive_dir, provenance
+from lara.analysis.run_archive import archive_dir, is_shared, provenance
 from lara.analysis.runs import Run, load_runs, parse_overrides
 from lara.paths import git_commit
 
@@ -80,11 +80,15 @@ def wall_time(runs: list[Run]) -> str:
     """The runs' summed wall time and the machine's busy time: with points side by side the first
     is larger, and a reader planning a sweep needs both."""
     ended = [r for r in runs if r.record and r.record.status != "running"]  # a running point's time is partial
+    # A copy of another sweep's run cost this sweep nothing: its time is that sweep's.
+    copied = len([r for r in ended if is_shared(r)])
+    ended = [r for r in ended if not is_shared(r)]
     times = [r.record.wall_time_s for r in ended if r.record.wall_time_s]
+    not_counted = f"; {copied} runs copied from another sweep (`reuse_runs_from`) not counted" if copied else ""
     if not times:
-        return "not recorded"
+        return "not recorded" + not_counted
     text = (f"{sum(times) / 60:.0f} min summed over {len(times)} runs "
-            f"({min(times) / 60:.1f}-{max(times) / 60:.1f} min each)")
+            f"({min(times) / 60:.1f}-{max(times) / 60:.1f} min each){not_counted}")
     if running := len([r for r in runs if r.record and r.record.status == "running"]):
         text += f"; {running} recorded as running (or killed) not counted"
     busy = busy_minutes(ended)

@@ -24,10 +24,9 @@ from pathlib import Path
 
 from lara.analysis.runs import Run
 from lara.atomic import write_json
-from lara.records import FINISHED, RunRecord
+from lara.records import FINISHED, RESTORED_KEY, SHARED_KEY, RunRecord
 
 ARCHIVE_DIR = "runs"  # docs_dir/runs/<sweep>/
-RESTORED_KEY = "restored_from"  # in a restored metrics.json: the archive dir it came from
 CURVES_FILE = "metrics.csv"
 # A run that stopped mid-schedule (running, interrupted) continues from its checkpoint, which is not
 # archived: only runs that ended are. A failed one is kept so the rebuilt page lists it too.
@@ -39,7 +38,13 @@ def archive_dir(docs_dir: str | Path, sweep: str) -> Path:
 
 
 def is_restored(run: Run) -> bool:
-    return bool(run.record and run.record.extra.get(RESTORED_KEY))
+    """Restored from an archive, and not a copy of another sweep's run (is_shared says where that was trained)."""
+    return bool(run.record and run.record.extra.get(RESTORED_KEY)) and not is_shared(run)
+
+
+def is_shared(run: Run) -> bool:
+    """A copy of another sweep's identical run (reuse_runs_from): trained, and its time counted, there."""
+    return bool(run.record and run.record.extra.get(SHARED_KEY))
 
 
 def archive_runs(root: str | Path, runs: list[Run], dest: str | Path) -> list[Path]:
@@ -95,12 +100,21 @@ def _copy_point(source: Path, record: dict, target: Path) -> None:
 
 
 def provenance(runs: list[Run]) -> str | None:
-    """One line for a docs page whose runs were partly or wholly restored: how many, and the commits
-    that trained them; None when every run was trained in this multirun dir."""
+    """One line for a docs page whose runs were partly or wholly restored or copied from another sweep:
+    how many, from where, and the commits that trained the restored ones; None when every run was
+    trained in this multirun dir."""
     restored = [r for r in runs if is_restored(r)]
-    if not restored:
+    shared = [r for r in runs if is_shared(r)]
+    if not restored and not shared:
         return None
-    commits = sorted({(r.record.commit or "not recorded") for r in restored})
-    here = sum(1 for r in runs if r.record and not is_restored(r))
-    return (f"{len(restored)} of the runs restored from `{restored[0].record.extra[RESTORED_KEY]}` "
-            f"(trained at commit {', '.join(f'`{c}`' for c in commits)}), {here} trained in this dir")
+    parts = []
+    if restored:
+        commits = sorted({(r.record.commit or "not recorded") for r in restored})
+        parts.append(f"{len(restored)} of the runs restored from `{restored[0].record.extra[RESTORED_KEY]}` "
+                     f"(trained at commit {', '.join(f'`{c}`' for c in commits)})")
+    if shared:
+        sources = sorted({Path(r.record.extra[SHARED_KEY]).parent.name for r in shared})
+        parts.append(f"{len(shared)} copied from the identical runs of {', '.join(f'`{s}`' for s in sources)} "
+                     "(`reuse_runs_from`: trained there, their time counted there)")
+    here = sum(1 for r in runs if r.record and not is_restored(r) and not is_shared(r))
+    return ", ".join(parts) + f", {here} trained in this dir"

@@ -30,7 +30,7 @@ from lara.config_checks import validate_config
 from lara.group_choices import check_choices_kept
 from lara.paths import git_commit
 from lara.model_keys import EMBEDDING_GROUPS, LARA_TARGET, check_model_keys, is_lara_key, model_target
-from lara.training import resume
+from lara.training import resume, shared_runs
 from lara.run_lock import hold_run_dir
 from lara.training.checkpoints import SIGTERM_EXIT, check_checkpoint, sigterm_ends_the_run
 from lara.hydra_context import hydra_context
@@ -115,6 +115,11 @@ def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, mu
     lara = model_target(cfg) == LARA_TARGET  # a baseline's record leaves out LaRa's settings (lara.model_keys)
     config = result_config(cfg)
     state = resume.RunDirState.read(output_dir)
+    choices_kept = {k: choices.get(k) for k in CHOICE_GROUPS if not (k in EMBEDDING_GROUPS and not lara)}
+    if multirun and cfg.resume_finished and state.record is None and not state.files and not state.record_error:
+        shared = _shared_run(cfg, config, output_dir, overrides, choices_kept)
+        if shared is not None:
+            return shared
     decision = resume.decide(state, config, multirun=multirun, resume_finished=bool(cfg.resume_finished),
                              existing_run=cfg.existing_run, ckpt_path=cfg.ckpt_path, run_dir=output_dir)
     if decision.action == "skip":
@@ -132,7 +137,7 @@ def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, mu
         overrides=overrides,
         sweep_name=cfg.sweep_name,
         commit=git_commit(),
-        choices={k: choices.get(k) for k in CHOICE_GROUPS if not (k in EMBEDDING_GROUPS and not lara)},
+        choices=choices_kept,
         hparams={k: OmegaConf.select(cfg, k, default=None) for k in HPARAM_KEYS if lara or not is_lara_key(k)},
         config=config,
         recipe_differences=recipe_differences(cfg, choices.get("experiment")),  # None: no experiment
@@ -178,6 +183,23 @@ def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, mu
         print_summary(record.to_dict(), title=f"{cfg.name}: {output_dir}")
         if record.status == "capped":
             log.warning(capped_note(record, cfg))
+    return record
+
+
+def _shared_run(cfg: DictConfig, config: dict, output_dir: Path, overrides: list, choices: dict) -> RunRecord | None:
+    """The finished run of this point's exact result config in one of `reuse_runs_from`, copied into
+    this point's empty dir (global rank zero copies; every rank returns the record); None: none found."""
+    dirs = list(OmegaConf.select(cfg, "reuse_runs_from", default=None) or [])
+    found = shared_runs.find_same_run(dirs, config, exclude=output_dir) if dirs else None
+    if found is None:
+        return None
+    source, record = found
+    if rank_zero_only.rank == 0:
+        record = shared_runs.copy_run(source, record, output_dir, overrides=overrides, sweep_name=cfg.sweep_name,
+                                      choices=choices)
+    log.info("%s: not trained; the same run (same result config, status ok) is %s, copied here with its curves%s "
+             "(reuse_runs_from; its W&B run, if any, is in that sweep's group)", output_dir, source,
+             " and checkpoints" if (source / "checkpoints").is_dir() else "")
     return record
 
 
