@@ -162,7 +162,8 @@ def flat_config(overrides) -> dict:
     cfg = compose(overrides)
     cfg.data.cache_dir = None
     flat = flatten(OmegaConf.to_container(cfg, resolve=True))
-    for guard in ("max_minutes", "memory_limit_gib"):  # limits a run is checked against, not part of what it trains
+    # Limits a run is checked against, and where a sweep point may copy its finished run from: not part of what it trains.
+    for guard in ("max_minutes", "memory_limit_gib", "reuse_runs_from"):
         flat.pop(guard)
     return flat
 
