@@ -62,7 +62,7 @@ def archive_runs(root: str | Path, runs: list[Run], dest: str | Path) -> list[Pa
             continue
         data = run.record.to_dict()
         data.pop(RESTORED_KEY, None)  # archived again after a restore: the archive is where it lives
-        _copy_point(run.path, data, target)
+        copy_point(run.path, data, target)
         archived.append(target)
     return archived
 
@@ -84,12 +84,12 @@ def restore_runs(archive: str | Path, root: str | Path) -> tuple[list[Path], lis
         if (target / "metrics.json").exists():
             kept.append(target)
             continue
-        _copy_point(path.parent, {**record.to_dict(), RESTORED_KEY: str(archive)}, target)
+        copy_point(path.parent, {**record.to_dict(), RESTORED_KEY: str(archive)}, target)
         restored.append(target)
     return restored, kept
 
 
-def _copy_point(source: Path, record: dict, target: Path) -> None:
+def copy_point(source: Path, record: dict, target: Path) -> None:
     """Write `record` as target/metrics.json beside a copy of source's curves. The record goes last:
     a copy cut short leaves no metrics.json, so no half point passes for a finished one."""
     target.mkdir(parents=True, exist_ok=True)

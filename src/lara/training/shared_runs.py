@@ -23,12 +23,10 @@ import logging
 import shutil
 from pathlib import Path
 
-from lara.atomic import write_json
+from lara.analysis.run_archive import copy_point
 from lara.records import RESTORED_KEY, SHARED_KEY, RunRecord, config_changes
 
 log = logging.getLogger(__name__)
-
-CURVES_FILE = "metrics.csv"
 
 
 def find_same_run(dirs, config: dict, exclude: Path | None = None) -> tuple[Path, RunRecord] | None:
@@ -58,19 +56,16 @@ def copy_run(source: Path, record: RunRecord, target: Path, *, overrides: list, 
     returns the record written there. The record goes last: a copy cut short leaves no metrics.json,
     so the point trains (or copies) again when the sweep is re-run."""
     target.mkdir(parents=True, exist_ok=True)
-    if (source / CURVES_FILE).is_file():
-        shutil.copyfile(source / CURVES_FILE, target / CURVES_FILE)
     data = record.to_dict()
     data.pop(RESTORED_KEY, None)  # restored into the source sweep from its archive: the source is named below
     checkpoints = source / "checkpoints"
     if checkpoints.is_dir():
-        # A partial copy from an earlier attempt (killed mid-copy) is replaced whole.
-        shutil.rmtree(target / "checkpoints", ignore_errors=True)
-        shutil.copytree(checkpoints, target / "checkpoints")
+        # The point's dir holds no checkpoint (else it is no empty point): at most an empty checkpoints/.
+        shutil.copytree(checkpoints, target / "checkpoints", dirs_exist_ok=True)
         for key in ("checkpoint_best", "checkpoint_last"):
             if data.get(key) and (checkpoints / Path(data[key]).name).is_file():
                 data[key] = str((target / "checkpoints" / Path(data[key]).name).resolve())
     data.update(overrides=list(overrides), sweep_name=sweep_name, choices=choices,
                 output_dir=str(target.resolve()), **{SHARED_KEY: str(source.resolve())})
-    write_json(target / "metrics.json", data)
+    copy_point(source, data, target)  # the curves, then the record
     return RunRecord.from_dict(data)
