@@ -19,6 +19,7 @@ import copy
 import datetime as dt
 import json
 import math
+import shutil
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -224,6 +225,18 @@ def _read(path: Path, required: tuple[str, ...]) -> dict:
 # Keys a copied metrics.json adds to the record it copies (kept in RunRecord.extra): where it came from.
 RESTORED_KEY = "restored_from"  # restored from a run archive (lara.analysis.run_archive): the archive dir
 SHARED_KEY = "shared_from"  # copied from another sweep's identical run (lara.training.shared_runs): its run dir
+CURVES_FILE = "metrics.csv"  # a run's curves beside its record (the CSV logger's rows)
+
+
+def copy_point(source: Path, record: dict, target: Path) -> None:
+    """Write `record` as target/metrics.json beside a copy of source's curves: how an archived,
+    restored or shared run is copied. The record goes last: a copy cut short leaves no
+    metrics.json, so no half point passes for a finished one."""
+    target.mkdir(parents=True, exist_ok=True)
+    curves = source / CURVES_FILE
+    if curves.is_file():
+        shutil.copyfile(curves, target / CURVES_FILE)
+    write_json(target / "metrics.json", record)
 
 
 def utc_iso(seconds: float) -> str:

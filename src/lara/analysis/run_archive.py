@@ -19,15 +19,12 @@ src/attention.py, names the missing file).
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 from lara.analysis.runs import Run
-from lara.atomic import write_json
-from lara.records import FINISHED, RESTORED_KEY, SHARED_KEY, RunRecord
+from lara.records import FINISHED, RESTORED_KEY, SHARED_KEY, RunRecord, copy_point
 
 ARCHIVE_DIR = "runs"  # docs_dir/runs/<sweep>/
-CURVES_FILE = "metrics.csv"
 # A run that stopped mid-schedule (running, interrupted) continues from its checkpoint, which is not
 # archived: only runs that ended are. A failed one is kept so the rebuilt page lists it too.
 ARCHIVED = (*FINISHED, "failed")
@@ -87,16 +84,6 @@ def restore_runs(archive: str | Path, root: str | Path) -> tuple[list[Path], lis
         copy_point(path.parent, {**record.to_dict(), RESTORED_KEY: str(archive)}, target)
         restored.append(target)
     return restored, kept
-
-
-def copy_point(source: Path, record: dict, target: Path) -> None:
-    """Write `record` as target/metrics.json beside a copy of source's curves. The record goes last:
-    a copy cut short leaves no metrics.json, so no half point passes for a finished one."""
-    target.mkdir(parents=True, exist_ok=True)
-    curves = source / CURVES_FILE
-    if curves.is_file():
-        shutil.copyfile(curves, target / CURVES_FILE)
-    write_json(target / "metrics.json", record)
 
 
 def provenance(runs: list[Run]) -> str | None:

@@ -23,8 +23,7 @@ import logging
 import shutil
 from pathlib import Path
 
-from lara.analysis.run_archive import copy_point
-from lara.records import RESTORED_KEY, SHARED_KEY, RunRecord, config_changes
+from lara.records import RESTORED_KEY, SHARED_KEY, RunRecord, config_changes, copy_point
 
 log = logging.getLogger(__name__)
 
