@@ -16,7 +16,15 @@ from lara.analysis.findings import (
 )
 from lara.analysis.report import write_findings, write_report
 from lara.analysis.runs import load_runs
-from lara.analysis.stats import incomplete_beta, paired_t, t_cdf, t_quantile, t_two_sided_p, tost_p
+from lara.analysis.stats import (
+    holm_adjusted,
+    incomplete_beta,
+    paired_t,
+    t_cdf,
+    t_quantile,
+    t_two_sided_p,
+    tost_p,
+)
 
 # ---- the t distribution ---------------------------------------------------------------------
 
@@ -61,6 +69,14 @@ def test_paired_t_on_differences_1_2_3():
     assert test.p == pytest.approx(1 - t / math.sqrt(2 + t * t), abs=1e-12)  # df = 2: P(|T| >= t)
     with pytest.raises(ValueError, match="2 or more"):
         paired_t([1.0])
+
+
+def test_holm_multiplies_the_smallest_p_by_the_family_size_and_keeps_the_order():
+    # sorted 0.01, 0.03, 0.04 of m = 3: 0.03, 0.06, max(0.06, 0.04); a claim without a test is left out
+    adjusted = holm_adjusted([0.01, 0.04, 0.03, None])
+    assert adjusted[:3] == pytest.approx([0.03, 0.06, 0.06]) and adjusted[3] is None
+    assert holm_adjusted([0.6, 0.7]) == pytest.approx([1.0, 1.0])  # capped at 1
+    assert holm_adjusted([]) == [] and holm_adjusted([None]) == [None]
 
 
 def test_identical_differences_have_no_spread():
@@ -160,6 +176,10 @@ def test_a_consistent_gain_is_reproduced_and_its_opposite_reversed(tmp_path, swe
     assert verdicts["rays above fourier"].verdict == "reproduced" and verdicts["rays above fourier"].p < 0.01
     reversed_ = verdicts["fourier above rays"]
     assert reversed_.verdict == "reversed" and reversed_.comparison.test.mean == pytest.approx(-5.0)
+    # two claims with one p: Holm doubles both (the smaller p times 2, the next one at least that)
+    p = reversed_.p
+    assert verdicts["rays above fourier"].p == pytest.approx(p)
+    assert [v.p_holm for v in verdicts.values()] == pytest.approx([2 * p, 2 * p])
 
 
 def test_only_seeds_present_in_both_rows_are_paired(tmp_path, sweeps):
@@ -259,10 +279,13 @@ def test_report_has_the_findings_section_and_lists_a_damaged_record(tmp_path, sw
     assert "### Paired differences from rays" in text
     assert "| fourier | -5.0 [-6.2, -3.8] | 3 | 0.003 | -4.9 |" in text
     assert "| petr | — (1 paired seed (seed 0): a test needs 2) | 1 | — | -0.6 |" in text
-    assert "| finding | paper (nuScenes) | ours: mean difference [CI] | seeds | p | verdict |" in text
-    assert "| rays above fourier | +4.9 (35.4 vs 30.5) | +5.0 [+3.8, +6.2] | 3 | 0.003 | reproduced |" in text
-    assert "| rays above petr | +0.6 (35.4 vs 34.8) | — | 1 | — | undecided: 1 paired seed (seed 0): a test needs 2 |" in text
-    assert "| rays above plucker | — | — | 0 | — | undecided: no row plucker in this sweep (rows: rays, fourier, petr) |" in text
+    assert "| finding | paper (nuScenes) | ours: mean difference [CI] | seeds | p | Holm p | verdict |" in text
+    # the one tested claim is a family of one: Holm leaves its p
+    assert "| rays above fourier | +4.9 (35.4 vs 30.5) | +5.0 [+3.8, +6.2] | 3 | 0.003 | 0.003 | reproduced |" in text
+    assert ("| rays above petr | +0.6 (35.4 vs 34.8) | — | 1 | — | — | undecided: 1 paired seed (seed 0): a test "
+            "needs 2 |") in text
+    assert ("| rays above plucker | — | — | 0 | — | — | undecided: no row plucker in this sweep (rows: rays, fourier, "
+            "petr) |") in text
     assert "### Findings" in out["docs_page"].read_text()
 
 
@@ -286,8 +309,12 @@ def test_the_findings_page_holds_every_sweep_and_names_those_without_runs(tmp_pa
     text = out["markdown"].read_text()
     assert out["markdown"] == multirun / "findings.md"
     assert "2 findings of 2 sweeps: 1 reproduced, 1 undecided." in text
-    assert "| sweep | finding | paper (nuScenes) | ours: mean difference [CI] | seeds | p | verdict |" in text
-    assert "| emb | rays above fourier | +4.9 (35.4 vs 30.5) | +5.0 [+3.8, +6.2] | 3 | 0.003 | reproduced |" in text
+    assert ("| sweep | finding | paper (nuScenes) | ours: mean difference [CI] | seeds | p | Holm p | verdict |"
+            in text)
+    # one claim in its sweep: Holm leaves its p as it is; the claim without a test has no p
+    assert ("| emb | rays above fourier | +4.9 (35.4 vs 30.5) | +5.0 [+3.8, +6.2] | 3 | 0.003 | 0.003 "
+            "| reproduced |") in text
+    assert "| n | rising with latents.N (256 − 32) | Fig. 3 (nuScenes): IoU rises with N from 64 to 512 | — | 1 | — | — |" in text
     assert "| n | rising with latents.N (256 − 32) |" in text
     assert text.rstrip().endswith("runs one): `q`.")
     page = out["docs_page"].read_text()

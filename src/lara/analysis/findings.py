@@ -24,7 +24,7 @@ runs of a row that differ in a key other than the swept one and the seed. Values
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import yaml
@@ -45,7 +45,7 @@ from lara.analysis.runs import (
     swept_keys,
     sweep_grid,
 )
-from lara.analysis.stats import PairedTest, paired_t, tost_p
+from lara.analysis.stats import PairedTest, holm_adjusted, paired_t, tost_p
 from lara.records import config_changes, is_result_neutral
 
 ALPHA = 0.05
@@ -215,6 +215,7 @@ class Verdict:
     reason: str = ""  # why undecided; for a trend, the seeds' monotonicity
     p: float | None = None  # the p that decides: two-sided t (above, rising), TOST (equivalent)
     ci_level: float = 1 - ALPHA  # of the interval shown
+    p_holm: float | None = None  # p adjusted over the sweep's tested claims (Holm): the family-wise reading
 
 
 def paper_gap(key: str, a: str, b: str) -> float | None:
@@ -330,6 +331,7 @@ def judge_sweep(runs: list[Run], name: str, sweeps_dir: str | Path, metric: str,
     reference = reference_setting(rows, grid, claims.reference if claims else None)
     differences = [(s, compare(rows, s, reference)) for s in rows.settings if s != reference] if reference else []
     verdicts = [judge(claim, rows) for claim in claims.claims] if claims else []
+    verdicts = [replace(v, p_holm=p) for v, p in zip(verdicts, holm_adjusted([v.p for v in verdicts]))]
     return SweepFindings(name, metric, rows, reference, differences, verdicts, claims_path(name, sweeps_dir),
                          claims is not None)
 
@@ -357,21 +359,25 @@ def _shown(path: Path) -> str:
 
 TESTS = ("`above` and `rising` (largest minus smallest value) by a two-sided paired t-test, with its 95 % CI; "
          "`equivalent` by two one-sided tests within its margin (TOST), with its 90 % CI and the TOST p")
+HOLM = ("The verdict reads each claim alone; `Holm p` adjusts the p over the tested claims of its sweep "
+        "(Holm's step-down method), so a verdict whose Holm p is ≥ α would not hold if the sweep's claims "
+        "were read as one family")
 
 
 def verdict_table(verdicts: list[tuple[str, Verdict]]) -> list[str]:
     """The findings table; a sweep column when the (sweep, verdict) pairs name sweeps."""
     sweep = any(name for name, _ in verdicts)
     lines = [("| sweep " if sweep else "") + "| finding | paper (nuScenes) | ours: mean difference [CI] | seeds | p "
-             "| verdict |",
-             ("| --- " if sweep else "") + "| --- | --- | ---: | ---: | ---: | --- |"]
+             "| Holm p | verdict |",
+             ("| --- " if sweep else "") + "| --- | --- | ---: | ---: | ---: | ---: | --- |"]
     for name, v in verdicts:
         ci = _difference(v.comparison, v.ci_level)
         if v.comparison.test and v.ci_level != 1 - ALPHA:  # the equivalence tests' 90 % interval
             ci += f" ({100 * v.ci_level:g} %)"
         verdict = f"{v.verdict}: {v.reason}" if v.reason else v.verdict
         lines.append((f"| {name} " if sweep else "")
-                     + f"| {v.label} | {v.paper} | {ci} | {len(v.comparison.seeds)} | {_p(v.p)} | {verdict} |")
+                     + f"| {v.label} | {v.paper} | {ci} | {len(v.comparison.seeds)} | {_p(v.p)} | {_p(v.p_holm)} "
+                     f"| {verdict} |")
     return lines
 
 
@@ -403,7 +409,7 @@ def findings_markdown(findings: SweepFindings) -> str:
         lines.append(f"No claims for this sweep: there is no `{_shown(findings.claims_path)}`.")
     else:
         lines += [f"The claims of `{_shown(findings.claims_path)}`, tested at α = {ALPHA:g} on the seeds both rows "
-                  f"finished: {TESTS}. Differences in IoU points.", "", *verdict_table(
+                  f"finished: {TESTS}. {HOLM}. Differences in IoU points.", "", *verdict_table(
                       [("", v) for v in findings.verdicts])]
     return "\n".join(lines) + "\n"
 
@@ -433,7 +439,7 @@ def all_findings_markdown(judged: list[SweepFindings], without_runs: list[str], 
     if verdicts:
         lines += [f"Metric: `{metric}`; {len(verdicts)} findings of {len(judged)} sweeps: {tally}. Each claim "
                   f"(sweeps/findings/<sweep>.yaml) tested at α = {ALPHA:g} on the seeds both rows finished: "
-                  f"{TESTS}. Differences in IoU points; a sweep's own report (`python src/report.py "
+                  f"{TESTS}. {HOLM}. Differences in IoU points; a sweep's own report (`python src/report.py "
                   f"{Path(multirun_root) / '<sweep>'}`) has its table and every row's difference from its "
                   "reference row.", "", *verdict_table(verdicts)]
     else:

@@ -127,3 +127,17 @@ def tost_p(test: PairedTest, margin: float) -> float:
     p_above_lower = 1.0 - t_cdf(_t_statistic(test.mean + margin, test.se), df)
     p_below_upper = t_cdf(_t_statistic(test.mean - margin, test.se), df)
     return max(p_above_lower, p_below_upper)
+
+
+def holm_adjusted(ps: list[float | None]) -> list[float | None]:
+    """Holm's step-down adjustment of a family of p-values (None: a claim without a test, left out
+    of the family). Adjusted p_(i) = max over j <= i of min(1, (m - j + 1) p_(j)), in ascending
+    order of p; an adjusted p below alpha keeps the family-wise error rate at alpha, for any
+    dependence between the tests (Holm 1979)."""
+    tested = sorted((p, i) for i, p in enumerate(ps) if p is not None)
+    adjusted: list[float | None] = [None] * len(ps)
+    running = 0.0
+    for rank, (p, i) in enumerate(tested):
+        running = max(running, min(1.0, (len(tested) - rank) * p))
+        adjusted[i] = running
+    return adjusted
