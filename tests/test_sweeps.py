@@ -225,7 +225,7 @@ def test_findings_of_the_tiny_sweep(tiny_sweep, tmp_path):
     (findings / "tiny.yaml").write_text("findings:\n  - above: ['False', 'True']\n")
     text = write_report(tiny_sweep, tmp_path / "out", sweeps_dir=tmp_path / "sweeps")["markdown"].read_text()
     assert "| True | — (row True has no finished run) | 0 | — | — |" in text  # minus the reference row, False
-    assert "| False above True | — | — | 0 | — | undecided: row True has no finished run |" in text
+    assert "| False above True | — | — | 0 | — | — | undecided: row True has no finished run |" in text
 
 
 @pytest.mark.slow  # a multirun sweep in a subprocess
