@@ -29,6 +29,7 @@ import time
 import torch
 import torch.nn.functional as F
 from hydra import compose, initialize_config_dir
+from omegaconf import open_dict
 
 from lara.geometry import BevGrid, camera_rotation, rigid_transform
 from lara.model.lara import LaRa
@@ -54,9 +55,12 @@ def config_overrides(name: str, model: str) -> list[str]:
 
 
 def build(name: str, overrides: list[str], cameras: int = 6, model_name: str = "lara") -> tuple[torch.nn.Module, BevGrid, tuple[int, int]]:
-    # Weights do not change sizes or times, and there is no network here.
+    # Weights do not change sizes or times, and there is no network here: no download, and not the
+    # default recipe's encoder pretraining (minutes) either.
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("train", overrides=[*config_overrides(name, model_name), "encoder.pretrained=false", *overrides])
+    with open_dict(cfg):
+        cfg.encoder_pretraining = None
     image_size = tuple(cfg.data.image_size)
     grid = BevGrid.from_config(cfg.grid)
     model = build_model(cfg, num_cameras=cameras, grid=grid, num_outputs=1,

@@ -12,9 +12,11 @@ defaults:
   - launcher: basic
   - _self_
   - conventions: current   # current | v1 (the conventions the CPU tables in docs/results/ were measured with)
-  - trainability: azimuth_std  # what makes the model trainable, as changes to the paper's values above: paper | init_std
-                               # | residual | azimuth | azimuth_std | all | the geometry-free candidates and
-                               # pretrained_residual, the geometry-free recipe whose seeds agree (docs/trainability.md)
+  - trainability: pretrained_residual  # what makes the model trainable, as changes to the paper's values above:
+                               # pretrained_residual (the CPU recipe whose seeds agree: a SimScenes-pretrained encoder,
+                               # pretrained once and cached, the residual decoder, lr 1e-3; no calibration outside the
+                               # embeddings) | paper | init_std | residual | azimuth | azimuth_std (the azimuth-bias
+                               # recipe of the `_cpu` tables) | all | the geometry-free candidates (docs/trainability.md)
   - experiment: null
   - sweep: null
   - optim_recipe: null     # official_code: the official code's later AdamW 1e-3, weight decay 1e-5, StepLR(20, 0.1)

@@ -6,7 +6,7 @@
 defaults:
   - override /experiment: cpu_demo_v1   # the CPU demo these tables were measured with
 sweep_name: input_embeddings_cpu
-# Each point trains the CPU demo as `python src/train.py` does (full val and test splits) but for
+# Each point trains the CPU demo of `experiment=cpu_demo_v1` (full val and test splits) but for
 # 2,500 steps instead of 3,000, so that 10 points fit in about 2 hours (10.5-12 min a point).
 trainer:
   max_steps: 2500

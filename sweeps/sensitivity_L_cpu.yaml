@@ -2,9 +2,11 @@
 # CPU twin of Fig. 3 on SimScenes: sensitivity to the self-attention layers L around the CPU demo model.
 #   python src/train.py -m sweep=sensitivity_L_cpu             # 8 points, about 80 min on 2 cores
 # The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/sensitivity_L_cpu.yaml
+defaults:
+  - override /trainability: azimuth_std   # the azimuth-bias CPU recipe this table was measured with
 sweep_name: sensitivity_L_cpu
-# Each point trains the CPU demo as `python src/train.py` does (same steps, full val and test
-# splits), so every point compares step for step with the default run.
+# Each point trains the CPU demo as `python src/train.py trainability=azimuth_std` does (same steps, full val and test
+# splits), so every point compares step for step with that azimuth-bias run.
 
 hydra:
   sweep:

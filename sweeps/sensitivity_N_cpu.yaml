@@ -7,7 +7,7 @@
 defaults:
   - override /experiment: cpu_demo_v1   # the CPU demo these tables were measured with
 sweep_name: sensitivity_N_cpu
-# Each point trains the CPU demo as `python src/train.py` does (full val and test splits) but for
+# Each point trains the CPU demo of `experiment=cpu_demo_v1` (full val and test splits) but for
 # 2,500 steps instead of 3,000, as input_embeddings_cpu does: its N = 128 points are the same
 # config as that sweep's `rays` points. Three values of N (a quarter, one and two times the
 # default) keep the sweep under 1.5 hours; a grid on the command line replaces this one:

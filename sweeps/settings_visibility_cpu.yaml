@@ -4,9 +4,11 @@
 # visibility axis is reproduced here; the paper column shows the Setting 2 numbers.
 #   python src/train.py -m sweep=settings_visibility_cpu          # 4 points, about 45 min on 2 cores
 # The paper's claims this sweep tests (report.py prints their verdicts): sweeps/findings/settings_visibility_cpu.yaml
+defaults:
+  - override /trainability: azimuth_std   # the azimuth-bias CPU recipe this table was measured with
 sweep_name: settings_visibility_cpu
-# Each point trains the CPU demo as `python src/train.py` does (same steps, full val and test
-# splits), so every point compares step for step with the default run.
+# Each point trains the CPU demo as `python src/train.py trainability=azimuth_std` does (same steps, full val and test
+# splits), so every point compares step for step with that azimuth-bias run.
 
 hydra:
   sweep:

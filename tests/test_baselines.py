@@ -8,7 +8,7 @@ import pytest
 from hydra import compose as hydra_compose
 from hydra import initialize_config_dir
 
-from helpers import CONF, run_cli
+from helpers import CONF, TINY_PRETRAINING, run_cli
 from lara.geometry import BevGrid
 from lara.training.build import build_model
 
@@ -50,16 +50,22 @@ def test_the_counts_are_exact_but_for_simple_bevs_fusion_norm():
 
 @pytest.mark.parametrize("model", ["lift_splat", "cvt", "simple_bev"])
 def test_the_cpu_twin_trains_end_to_end_from_the_command_line(model, tmp_path):
+    """The default recipe's pretrained encoder included (tiny here): CVT's unfused encoder loads the
+    backbone of the same fused checkpoint LaRa's default run loads."""
     run = tmp_path / "run"
-    run_cli([f"model={model}", "debug=fast_dev_run", f"hydra.run.dir={run}"], cwd=tmp_path)
+    run_cli([f"model={model}", "debug=fast_dev_run", f"hydra.run.dir={run}", *TINY_PRETRAINING,
+             f"encoder_pretraining.cache_dir={tmp_path / 'encoders'}"], cwd=tmp_path)
     record = json.loads((run / "metrics.json").read_text())
     assert record["status"] == "ok" and record["choices"]["model"] == model
     assert record["config"]["model._target_"].startswith(f"lara.model.{model}.")
+    assert record["config"]["encoder_pretraining.task"] == "vehicle_masks"
+    assert len(list((tmp_path / "encoders").glob("*.pt"))) == 1
 
 
-def test_a_cvt_query_grid_that_does_not_divide_the_output_grid_is_refused_naming_the_key():
+def test_a_cvt_query_grid_that_does_not_divide_the_output_grid_is_refused_naming_the_key(tmp_path):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = hydra_compose("train", ["model=cvt", "model.decoder_blocks=[64,32,16]"])
+        cfg = hydra_compose("train", ["model=cvt", "model.decoder_blocks=[64,32,16]", *TINY_PRETRAINING,
+                                      f"encoder_pretraining.cache_dir={tmp_path}"])
     with pytest.raises(ValueError, match=r"^model.decoder_blocks=\[64, 32, 16\] gives a query grid 2 \*\* 3 times "
                                          r"coarser: bev_downsample=8 does not divide the grid shape 100 x 100"):
         build_model(cfg, num_cameras=6, grid=BevGrid.from_config(cfg.grid), num_outputs=1, image_size=(56, 120))

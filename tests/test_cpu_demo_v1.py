@@ -180,8 +180,10 @@ def test_measured_sweep_resolves_as_when_measured(sweep):
     assert not changed, f"sweep={sweep} no longer resolves as measured (key: (measured, now)): {changed}"
 
 
-def test_bundle_differs_from_the_default_by_the_residual_decoder_and_the_v1_conventions():
-    default, bundle = flat_config([]), flat_config(["experiment=cpu_demo_v1"])
+def test_bundle_differs_from_the_azimuth_bias_recipe_by_the_residual_decoder_and_the_v1_conventions():
+    # trainability=azimuth_std: the CPU default the bundle was written against (the default is now
+    # pretrained_residual, tests/test_geometry_free.py)
+    default, bundle = flat_config(["trainability=azimuth_std"]), flat_config(["experiment=cpu_demo_v1"])
     assert {k for k in default if default[k] != bundle[k]} == {
         "decoder.residual", "model.residual_decoder",  # trainability=all
         "encoder.pixel_offset", "encoder.stride16_resize", "learned_embedding_init_std", "data.shuffle",  # conventions=v1

@@ -88,7 +88,7 @@ def test_a_target_that_is_not_an_embedding_is_refused_naming_the_group():
     from lara.training.build import build_model
 
     def build(overrides):
-        cfg = compose(overrides)
+        cfg = compose(["experiment=tiny", *overrides])  # tiny: no encoder pretraining before the refusal
         return build_model(cfg, num_cameras=6, grid=BevGrid.from_config(cfg.grid), num_outputs=1,
                            image_size=tuple(cfg.data.image_size))
 

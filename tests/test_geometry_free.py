@@ -13,7 +13,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from helpers import REPO, compose
+from helpers import REPO, TINY_PRETRAINING, compose
 from lara.geometry import BevGrid
 from lara.model.attention_layers import (CompetitionOverQueries, LogitScale, MultiHeadAttention, PerQueryTemperature,
                                         SoftmaxOverKeys, attention_weights, competitive_attention_weights)
@@ -22,10 +22,6 @@ from lara.training.build import build_datamodule, build_model, build_module
 
 CANDIDATES = ["azimuth_curriculum", "latent_competition", "orthogonal_temperature", "pretrained_encoder",
               "sharp_attention", "azimuth_curriculum_logit_scale"]
-# A tiny pretraining: 2 + 1 samples, 2 steps of 4 images.
-TINY_PRETRAINING = ["encoder_pretraining.num_samples=2", "encoder_pretraining.eval_samples=1",
-                    "encoder_pretraining.steps=2", "encoder_pretraining.batch_size=4",
-                    "encoder_pretraining.log_every=1"]
 
 
 def run(script: str, args, cwd):
@@ -86,7 +82,8 @@ def test_each_candidate_builds_and_takes_a_training_step(candidate, pretrained):
 def test_the_candidates_are_off_by_default():
     cfg = compose([])
     assert (cfg.latents.init, cfg.latents.compete, cfg.latents.temperature) == ("normal", False, False)
-    assert cfg.encoder_pretraining is None and cfg.azimuth_bias.fade_steps == 0
+    # the default recipe (pretrained_residual) pretrains the encoder; no candidate fades a bias
+    assert cfg.encoder_pretraining.task == "vehicle_masks" and cfg.azimuth_bias.fade_steps == 0
     model = tiny_model(compose(["experiment=tiny"]))
     assert isinstance(model.encoder_block.attn.weighting, SoftmaxOverKeys)
     assert cfg.latents.logit_scale is None and cfg.decoder.logit_scale is None
@@ -296,14 +293,36 @@ def test_the_recipe_loads_the_pretrained_encoder(pretrained):
     assert not torch.equal(fresh["fuse.0.0.weight"], saved["fuse.0.0.weight"])
 
 
+def test_an_unfused_encoder_takes_the_backbone_of_its_fused_twins_checkpoint(pretrained):
+    """model=cvt's unfused encoder: the same file as LaRa's (no second pretraining), its backbone part
+    loaded; an unfused encoder whose fused twin does not exist is refused naming the key."""
+    from hydra.utils import instantiate
+
+    from lara.training.pretrain_encoder import checkpoint_path
+
+    overrides, path = pretrained[0], pretrained[1]
+    cfg = compose(["experiment=tiny", "trainability=pretrained_encoder", *overrides])
+    unfused = {**OmegaConf.to_container(cfg.encoder, resolve=True), "fuse": False}
+    assert checkpoint_path(unfused, cfg.encoder_pretraining) == path
+    encoder = instantiate({**unfused, "checkpoint": str(path)})
+    saved = torch.load(path, weights_only=True)
+    assert encoder.state_dict() and all(k.startswith("backbone.") for k in encoder.state_dict())
+    for key, value in encoder.state_dict().items():
+        assert torch.equal(value, saved[key]), key
+    with pytest.raises(ValueError, match=r"fused twin, which has no encoder.taps=\['a', 'b'\]; choose a trainability"):
+        checkpoint_path({**unfused, "taps": ["a", "b"]}, cfg.encoder_pretraining)
+
+
 def test_a_run_whose_encoder_is_not_cached_pretrains_it_first(pretrained, tmp_path, caplog):
     """Other settings (3 steps instead of 2) into an empty cache: building the model pretrains
-    them, says so, and loads what it wrote; a second build finds the file and trains nothing."""
+    them, says so, and loads what it wrote; a second build finds the file and trains nothing, and
+    from the same seed builds the same model (the pretraining leaves the caller's RNG as it was)."""
     overrides = [o for o in pretrained[0] if not o.startswith(("encoder_pretraining.steps=",
                                                               "encoder_pretraining.cache_dir="))]
     cfg = compose(["experiment=tiny", "trainability=pretrained_encoder", *overrides, "encoder_pretraining.steps=3",
                    f"encoder_pretraining.cache_dir={tmp_path}"])
     with caplog.at_level("INFO", logger="lara.training.pretrain_encoder"):
+        torch.manual_seed(5)
         model = tiny_model(cfg)
     files = sorted(tmp_path.glob("*.pt"))
     assert len(files) == 1 and files[0] != pretrained[1], files
@@ -313,8 +332,11 @@ def test_a_run_whose_encoder_is_not_cached_pretrains_it_first(pretrained, tmp_pa
     assert all(torch.equal(model.encoder.state_dict()[k], v) for k, v in saved.items())
     mtime = files[0].stat().st_mtime_ns
     caplog.clear()
-    tiny_model(cfg)
+    torch.manual_seed(5)
+    again = tiny_model(cfg)
     assert files[0].stat().st_mtime_ns == mtime and "pretraining it now" not in caplog.text
+    first, second = model.state_dict(), again.state_dict()
+    assert all(torch.equal(first[k], second[k]) for k in first)
     cfg = compose(["experiment=tiny", "trainability=pretrained_encoder", *pretrained[0], "encoder.checkpoint=/x.pt"])
     with pytest.raises(ValueError, match=r"encoder.checkpoint=/x.pt.*set encoder.checkpoint=null"):
         tiny_model(cfg)
@@ -374,6 +396,21 @@ def test_the_residual_recipe_is_the_measured_command():
     assert named.azimuth_bias.kappa == 0 and named.encoder_pretraining.task == "vehicle_masks"
     # the user's word on a key still wins over the recipe's
     assert compose(["trainability=pretrained_residual", "optim.lr=5e-4"]).optim.lr == 5e-4
+
+
+@pytest.mark.parametrize("input_emb", ["rays", "fourier"])
+def test_the_default_run_is_the_recipe_sweeps_point(input_emb):
+    """`python src/train.py [input_emb=fourier]` is the recipe's Table 2 left point of seed 0 key for key,
+    so the numbers the README quotes for the default run are that sweep's records."""
+    from helpers import compose_train
+    from lara.records import result_config
+
+    default = result_config(compose_train([] if input_emb == "rays" else [f"input_emb={input_emb}"]))
+    point = result_config(compose_train(["sweep=input_embeddings_pretrained_residual_cpu", f"input_emb={input_emb}",
+                                         "seed=0"]))
+    assert default == point
+    assert default["azimuth_bias.kappa"] == 0 and default["decoder.residual"] is True
+    assert default["encoder_pretraining.task"] == "vehicle_masks"
 
 
 @pytest.mark.parametrize("input_emb, blind", [("fourier", True), ("rays", False)])

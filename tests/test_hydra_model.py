@@ -74,7 +74,8 @@ def test_the_model_node_passes_the_arguments_the_old_builder_passed(overrides):
     assert arguments == old_lara_arguments(cfg)
 
 
-@pytest.mark.parametrize("overrides", [[], PAPER], ids=["default", "paper_setting2_vis0"])
+# The default's encoder pretraining (trainability=pretrained_residual) is not the model node's: left out here.
+@pytest.mark.parametrize("overrides", [["~encoder_pretraining"], PAPER], ids=["default", "paper_setting2_vis0"])
 def test_the_model_built_from_the_model_node_is_the_old_one(overrides):
     cfg = compose(overrides)
     new, old = build(cfg).state_dict(), old_way(cfg).state_dict()
@@ -199,6 +200,7 @@ def test_logger_csv_and_none(tmp_path):
 def test_logger_wandb_gets_the_run_name_group_and_tags(tmp_path):
     cfg = compose(["logger=wandb", "logger.mode=disabled", "sweep_name=s", "logger.tags=[mine]"])
     cfg.data.cache_dir = None  # its default needs Hydra's runtime; the W&B config holds the resolved config
+    cfg.encoder_pretraining.cache_dir = str(tmp_path)  # the same
     logger = build_logger(cfg, tmp_path, {"input_emb": "rays"})
     assert isinstance(logger, WandbLogger)
     init = logger._wandb_init

@@ -7,7 +7,7 @@ import pytest
 from hydra import compose as hydra_compose
 from hydra import initialize_config_dir
 
-from helpers import CONF, run_cli
+from helpers import CONF, TINY_PRETRAINING, run_cli
 from lara.config_checks import ConfigError
 from lara.model_keys import check_model_keys, lara_nodes, model_options
 from lara.records import config_changes, result_config
@@ -79,7 +79,8 @@ def test_lara_s_record_keeps_the_keys_it_had():
 
 def test_lift_splat_trains_end_to_end_from_the_command_line(tmp_path):
     run = tmp_path / "run"
-    run_cli(["model=lift_splat", "debug=fast_dev_run", f"hydra.run.dir={run}"], cwd=tmp_path)
+    run_cli(["model=lift_splat", "debug=fast_dev_run", f"hydra.run.dir={run}", *TINY_PRETRAINING,
+             f"encoder_pretraining.cache_dir={tmp_path / 'encoders'}"], cwd=tmp_path)
     record = json.loads((run / "metrics.json").read_text())
     assert record["status"] == "ok" and record["choices"]["model"] == "lift_splat"
     assert "input_emb" not in record["choices"] and "latents.N" not in record["hparams"]

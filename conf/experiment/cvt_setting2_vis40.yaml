@@ -9,6 +9,7 @@ defaults:
   - override /grid: setting2
   - override /encoder: cvt_efficientnet_b4   # EfficientNet-B4 (TF weights), two unfused maps at strides 4 and 16
   - override /model: cvt
+  - override /trainability: paper   # LaRa's trainability changes are not this model's (and no pretrained CPU encoder)
 
 name: cvt_setting2_vis40
 data:

@@ -8,6 +8,7 @@ defaults:
   - override /grid: setting2
   - override /encoder: lss_efficientnet_b0   # EfficientNet-B0 (TF weights) to strides 16 + 32, fused to 512
   - override /model: lift_splat
+  - override /trainability: paper   # LaRa's trainability changes are not this model's (and no pretrained CPU encoder)
 
 name: lift_splat_setting2_vis0
 data:

@@ -7,6 +7,7 @@ defaults:
   - override /grid: setting2
   - override /logger: none
   - override /trainer: cpu
+  - override /trainability: azimuth_std   # a pipeline check: no SimScenes encoder pretraining
 
 name: nuscenes_mini_smoke
 data:

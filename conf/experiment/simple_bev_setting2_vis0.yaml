@@ -9,6 +9,7 @@ defaults:
   - override /grid: setting2
   - override /encoder: simple_bev_resnet101   # ResNet-101 (torchvision weights) layer2 + layer3 fused to 512
   - override /model: simple_bev
+  - override /trainability: paper   # LaRa's trainability changes are not this model's (and no pretrained CPU encoder)
 
 name: simple_bev_setting2_vis0
 data:

@@ -3,6 +3,7 @@
 defaults:
   - override /logger: none
   - override /trainer: cpu
+  - override /trainability: azimuth_std   # the tests' tiny runs: no encoder pretraining
 
 name: tiny
 grid:

@@ -8,6 +8,11 @@ from pathlib import Path
 from lara.paths import CONF_DIR, REPO
 
 CONF = CONF_DIR  # the tests compose the configs of the checkout that `lara` is imported from
+# A tiny encoder pretraining (2 + 1 samples, 2 steps of 4 images) for runs of the default recipe
+# (trainability=pretrained_residual), which would otherwise pretrain for minutes: add a cache_dir.
+TINY_PRETRAINING = ["encoder_pretraining.num_samples=2", "encoder_pretraining.eval_samples=1",
+                    "encoder_pretraining.steps=2", "encoder_pretraining.batch_size=4",
+                    "encoder_pretraining.log_every=1"]
 
 
 def flatten(tree: dict) -> dict:

@@ -69,7 +69,8 @@ def load_encoder_checkpoint(encoder: nn.Module, path: str | os.PathLike) -> None
     """Load encoder.checkpoint, a torch state dict (optionally wrapped in 'state_dict' / 'model').
 
     A whole ImageEncoder state dict (keys backbone.* and fuse.*, as src/pretrain_encoder.py
-    writes it) loads into the backbone and the fusion convs. Any other is a timm state dict of
+    writes it) loads into the backbone and the fusion convs (an unfused encoder takes its
+    backbone.* part). Any other is a timm state dict of
     the backbone: keys of the parts that were cut away (later stages, classifier) are ignored,
     and the fusion convs keep their init. Any key the module needs and the file lacks is an error.
     """

@@ -53,9 +53,30 @@ def _plain(cfg) -> dict:
     return OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
 
 
+def pretrained_encoder_config(encoder_cfg) -> dict:
+    """The encoder pretrained for `encoder_cfg`: always a fused one, whose stride-8 map the mask head reads.
+
+    An unfused encoder (model=cvt reads the two backbone maps) is pretrained as its fused twin, the
+    same backbone with the fusion convs, and then loads that checkpoint's backbone part
+    (lara.model.image_encoder.load_encoder_checkpoint): the same file a LaRa run of that backbone
+    loads, so LaRa and the baselines start from one pretrained backbone.
+    """
+    encoder_cfg = _plain(encoder_cfg)
+    if not encoder_cfg.get("fuse", True):
+        twin_lacks = [k for k in ("taps",) if encoder_cfg.get(k) is not None]
+        if isinstance(encoder_cfg.get("pixel_offset"), (list, tuple)):
+            twin_lacks.append("pixel_offset")
+        if twin_lacks:
+            raise ValueError(
+                "encoder_pretraining: an unfused encoder is pretrained as its fused twin, which has no "
+                + ", ".join(f"encoder.{k}={encoder_cfg[k]}" for k in twin_lacks)
+                + "; choose a trainability without encoder pretraining (e.g. trainability=paper)")
+    return {k: v for k, v in encoder_cfg.items() if k != "fuse"}  # the class default: fused
+
+
 def pretraining_settings(encoder_cfg, pretraining) -> dict:
     """Everything that changes the pretrained weights (the cache key hashes this)."""
-    encoder_cfg, pretraining = _plain(encoder_cfg), _plain(pretraining)
+    encoder_cfg, pretraining = pretrained_encoder_config(encoder_cfg), _plain(pretraining)
     if encoder_cfg.get("checkpoint"):
         raise ValueError(
             f"encoder.checkpoint={encoder_cfg['checkpoint']}: the encoder pretraining starts from "
@@ -89,7 +110,10 @@ def ensure_checkpoint(encoder_cfg, pretraining) -> Path:
         log.warning("encoder_pretraining: no pretrained encoder at %s for these settings; pretraining it now "
                     "(python src/pretrain_encoder.py with the same encoder=... and encoder_pretraining.*=... "
                     "makes the same file; cached for every later run)", path)
-        pretrain_encoder(encoder_cfg, pretraining)
+        # The pretraining seeds torch's global generator; the caller's state is put back after it, so
+        # the run that pretrains initialises its model exactly as a later run that finds the file.
+        with torch.random.fork_rng(devices=[]):
+            pretrain_encoder(encoder_cfg, pretraining)
     return path
 
 
@@ -203,7 +227,7 @@ def pretrain_encoder(encoder_cfg, pretraining) -> dict:
     The record is also kept beside the checkpoint (<path>.json), so a second call reports the
     time the pretraining took.
     """
-    encoder_cfg, pretraining = _plain(encoder_cfg), _plain(pretraining)
+    encoder_cfg, pretraining = pretrained_encoder_config(encoder_cfg), _plain(pretraining)
     path = checkpoint_path(encoder_cfg, pretraining)
     record_path = path.with_suffix(".json")
     with _one_pretraining_at_a_time(path):
