@@ -349,3 +349,22 @@ def test_a_checkpoint_that_changed_between_the_decision_and_the_load_is_refused(
         ResumeState(expected_step=30).on_train_start(trainer, None)
     ResumeState(expected_step=40).on_train_start(trainer, None)  # the file it decided on
     ResumeState().on_train_start(trainer, None)  # a user's own ckpt_path: nothing to compare
+
+
+def test_a_refused_run_says_so_in_its_log_when_it_is_refused(tmp_path, caplog):
+    """A sweep's point into a held dir logs the refusal at once (Hydra's basic launcher would keep
+    the exception until the sweep ends), and touches nothing."""
+    from helpers import hydra_job
+    from lara.run_lock import RunDirBusy, acquire
+    from lara.training.run import train
+
+    run = tmp_path / "held"
+    fd = acquire(run)  # a second open file of the lock: refused as another process would be
+    try:
+        with hydra_job([*TINY, f"hydra.run.dir={run}"], run) as cfg, caplog.at_level("ERROR"):
+            with pytest.raises(RunDirBusy):
+                train(cfg)
+    finally:
+        os.close(fd)
+    assert any(r.levelname == "ERROR" and "is in use by another run" in r.getMessage() for r in caplog.records)
+    assert sorted(p.name for p in run.iterdir()) == [LOCK_NAME]

@@ -31,7 +31,7 @@ from lara.group_choices import check_choices_kept
 from lara.paths import git_commit
 from lara.model_keys import EMBEDDING_GROUPS, LARA_TARGET, check_model_keys, is_lara_key, model_target
 from lara.training import resume, shared_runs
-from lara.run_lock import hold_run_dir
+from lara.run_lock import RunDirBusy, hold_run_dir
 from lara.training.checkpoints import SIGTERM_EXIT, check_checkpoint, sigterm_ends_the_run
 from lara.hydra_context import hydra_context
 from lara.training.fit import build, finish_wandb, fit
@@ -71,6 +71,11 @@ def train(cfg: DictConfig) -> RunRecord:
         with hold_run_dir(output_dir, enabled=rank_zero_only.rank == 0), sigterm_ends_the_run(), \
                 _stopped_when_gone(parent):
             return _train(cfg, output_dir, choices, overrides, multirun, ckpt_path)
+    except RunDirBusy as e:
+        # Said now: in a multirun, Hydra's basic launcher keeps a point's exception and goes on to the
+        # next point, raising it only when the whole sweep has ended.
+        log.error("%s", e)
+        raise
     except SystemExit as e:
         if parent is None:
             raise
