@@ -342,6 +342,28 @@ def test_a_run_whose_encoder_is_not_cached_pretrains_it_first(pretrained, tmp_pa
         tiny_model(cfg)
 
 
+def test_a_model_its_constructor_refuses_is_refused_before_the_pretraining(pretrained, tmp_path, monkeypatch):
+    """An empty cache and a config only the model's constructor checks (decoder.heads=3 against a
+    query width of 32): the error names the key at once, nothing is pretrained or written, and the
+    caller's RNG is as it was."""
+    from lara.training import pretrain_encoder
+
+    def must_not_pretrain(*args, **kwargs):
+        raise AssertionError("pretrained before the model's checks")
+
+    monkeypatch.setattr(pretrain_encoder, "pretrain_encoder", must_not_pretrain)
+    overrides = [o for o in pretrained[0] if not o.startswith("encoder_pretraining.cache_dir=")]
+    cfg = compose(["experiment=tiny", "trainability=pretrained_encoder", *overrides, "decoder.heads=3",
+                   f"encoder_pretraining.cache_dir={tmp_path}"])
+    torch.manual_seed(5)
+    with pytest.raises(ValueError, match=r"decoder\.heads=3 does not divide decoder\.query_dim=32"):
+        tiny_model(cfg)
+    assert list(tmp_path.iterdir()) == []
+    after = torch.rand(3)
+    torch.manual_seed(5)
+    assert torch.equal(after, torch.rand(3))
+
+
 def test_a_second_process_waits_for_the_pretraining_under_way_and_reuses_it(pretrained, tmp_path):
     """Two processes that need one encoder (DDP ranks, parallel sweep points) pretrain it once: while
     the lock is held, a second pretrain_encoder waits; it then finds the checkpoint the holder wrote

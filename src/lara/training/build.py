@@ -51,15 +51,26 @@ def build_model(cfg: DictConfig, *, num_cameras: int, grid: BevGrid, num_outputs
     that argument comes from.
     """
     cfg = with_model_node(cfg)
-    try:
-        encoder_cfg = cfg.encoder
-        if cfg.get("encoder_pretraining") is not None:
-            # trainability=pretrained_encoder: the encoder src/pretrain_encoder.py cached for these
-            # settings, pretrained first when the cache has none.
-            from lara.training.pretrain_encoder import ensure_checkpoint
+    data = {"num_cameras": num_cameras, "grid": grid, "num_outputs": num_outputs, "image_size": tuple(image_size)}
+    encoder_cfg = cfg.encoder
+    if cfg.get("encoder_pretraining") is not None:
+        # trainability=pretrained_encoder: the encoder src/pretrain_encoder.py cached for these
+        # settings, pretrained first when the cache has none.
+        from lara.training.pretrain_encoder import checkpoint_path, ensure_checkpoint
 
-            encoder_cfg = {**OmegaConf.to_container(cfg.encoder, resolve=True),
-                           "checkpoint": str(ensure_checkpoint(cfg.encoder, cfg.encoder_pretraining))}
+        if not checkpoint_path(cfg.encoder, cfg.encoder_pretraining).is_file():
+            # The model's own checks before minutes of pretraining: a config its constructor refuses is
+            # refused now. Built on a forked RNG and thrown away, so the real model's init is unchanged.
+            with torch.random.fork_rng(devices=[]):
+                _build_model(cfg, cfg.encoder, **data)
+        encoder_cfg = {**OmegaConf.to_container(cfg.encoder, resolve=True),
+                       "checkpoint": str(ensure_checkpoint(cfg.encoder, cfg.encoder_pretraining))}
+    return _build_model(cfg, encoder_cfg, **data)
+
+
+def _build_model(cfg: DictConfig, encoder_cfg, *, num_cameras: int, grid: BevGrid, num_outputs: int,
+                 image_size: tuple) -> torch.nn.Module:
+    try:
         parts = {"encoder": instantiate(encoder_cfg)}
         if model_target(cfg) == LARA_TARGET:
             parts["input_embedding"] = build_input_embedding(cfg.input_emb, num_cameras)
@@ -72,7 +83,7 @@ def build_model(cfg: DictConfig, *, num_cameras: int, grid: BevGrid, num_outputs
                                     f"{type(parts[key]).__name__}, not a {base.__module__}.{base.__name__} "
                                     f"(what {EMBEDDING_GROUPS[group]} must be)")
         model = instantiate(cfg.model, _partial_=True)
-        return model(**parts, grid=grid, num_outputs=num_outputs, num_cameras=num_cameras, image_size=tuple(image_size))
+        return model(**parts, grid=grid, num_outputs=num_outputs, num_cameras=num_cameras, image_size=image_size)
     except ValueError as e:
         message = with_config_keys(str(e), cfg.model)
         if message == str(e):
