@@ -351,9 +351,11 @@ def test_a_checkpoint_that_changed_between_the_decision_and_the_load_is_refused(
     ResumeState().on_train_start(trainer, None)  # a user's own ckpt_path: nothing to compare
 
 
-def test_a_refused_run_says_so_in_its_log_when_it_is_refused(tmp_path, caplog):
+@pytest.mark.parametrize("multirun", [True, False])
+def test_a_refused_run_says_so_in_its_log_when_it_is_refused(tmp_path, caplog, multirun):
     """A sweep's point into a held dir logs the refusal at once (Hydra's basic launcher would keep
-    the exception until the sweep ends), and touches nothing."""
+    the exception until the sweep ends), and touches nothing; a single run leaves the message to
+    Hydra, which prints the exception (logged too, it would show twice)."""
     from helpers import hydra_job
     from lara.run_lock import RunDirBusy, acquire
     from lara.training.run import train
@@ -361,10 +363,11 @@ def test_a_refused_run_says_so_in_its_log_when_it_is_refused(tmp_path, caplog):
     run = tmp_path / "held"
     fd = acquire(run)  # a second open file of the lock: refused as another process would be
     try:
-        with hydra_job([*TINY, f"hydra.run.dir={run}"], run) as cfg, caplog.at_level("ERROR"):
-            with pytest.raises(RunDirBusy):
+        with hydra_job([*TINY, f"hydra.run.dir={run}"], run, multirun=multirun) as cfg, caplog.at_level("ERROR"):
+            with pytest.raises(RunDirBusy, match="is in use by another run"):
                 train(cfg)
     finally:
         os.close(fd)
-    assert any(r.levelname == "ERROR" and "is in use by another run" in r.getMessage() for r in caplog.records)
+    logged = [r for r in caplog.records if r.levelname == "ERROR" and "is in use by another run" in r.getMessage()]
+    assert len(logged) == (1 if multirun else 0)
     assert sorted(p.name for p in run.iterdir()) == [LOCK_NAME]

@@ -59,8 +59,9 @@ def compose_train(overrides: list[str]):
 
 
 @contextmanager
-def hydra_job(overrides, output_dir: Path):
-    """The task config of a train.py job writing to output_dir, with HydraConfig set as Hydra's run sets it.
+def hydra_job(overrides, output_dir: Path, multirun: bool = False):
+    """The task config of a train.py job writing to output_dir, with HydraConfig set as Hydra's run
+    (or, with `multirun`, a sweep's point) sets it.
 
     In-process runs of the function an entry point calls (`train(cfg)`), without a subprocess.
     """
@@ -70,6 +71,8 @@ def hydra_job(overrides, output_dir: Path):
     cfg = _compose_with_hydra_node(overrides)
     with open_dict(cfg):
         cfg.hydra.runtime.output_dir = str(output_dir)
+        if multirun:
+            cfg.hydra.mode = "MULTIRUN"
     HydraConfig.instance().set_config(cfg)
     task = cfg.copy()
     with open_dict(task):

@@ -73,8 +73,9 @@ def train(cfg: DictConfig) -> RunRecord:
             return _train(cfg, output_dir, choices, overrides, multirun, ckpt_path)
     except RunDirBusy as e:
         # Said now: in a multirun, Hydra's basic launcher keeps a point's exception and goes on to the
-        # next point, raising it only when the whole sweep has ended.
-        log.error("%s", e)
+        # next point, raising it only when the whole sweep has ended (a single run's is printed by Hydra).
+        if multirun:
+            log.error("%s", e)
         raise
     except SystemExit as e:
         if parent is None:
