@@ -369,5 +369,8 @@ def test_sigterm_writes_a_checkpoint_records_interrupted_and_the_continued_run_c
     earlier = record["wall_time_s"]
     assert continued["status"] == "ok" and continued["continued_from"]["earlier_wall_time_s"] == pytest.approx(earlier)
     assert continued["wall_time_s"] - earlier >= continued["fit_time_s"] > 0
+    # its speed is this attempt's: the 2 steps it trained (not the run's whole count) over its fit time
+    assert continued["continued_from"]["step"] == saved and continued["global_step"] == saved + 2
+    assert continued["train_samples_per_s"] == pytest.approx(2 * continued["total_batch"] / continued["fit_time_s"])
     # started_at / ended_at are each attempt's own: the busy time a sweep page merges
     assert record["started_at"] <= record["ended_at"] <= continued["started_at"] <= continued["ended_at"]

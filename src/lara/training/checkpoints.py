@@ -118,6 +118,7 @@ class ResumeState(L.Callback):
         # the step of the last.ckpt that resume.decide() chose to continue from: the loaded file must
         # be that one (a file rewritten between the decision and the load is refused, not trained on)
         self.expected_step = expected_step
+        self.start_step: int | None = None  # the step this attempt's training started from (None: it trained nothing)
 
     def state_dict(self) -> dict:
         np_state = np.random.get_state()
@@ -151,6 +152,7 @@ class ResumeState(L.Callback):
                 f"{trainer.ckpt_path} changed after this run chose to continue from it: it held step "
                 f"{self.expected_step}, it now holds step {trainer.global_step}. Another process wrote it; "
                 "nothing was trained. Run the command again once that process has ended.")
+        self.start_step = int(trainer.global_step)
         if trainer.ckpt_path:
             log.warning("continuing from step %d (epoch %d) of %s", trainer.global_step, trainer.current_epoch,
                         trainer.ckpt_path)

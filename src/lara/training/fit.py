@@ -48,7 +48,8 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm:
     ckpt_dir = output_dir / "checkpoints"
     last_path = ckpt_dir / "last.ckpt"
     checkpoint, latest = checkpoint_callbacks(ckpt_dir, on_write)
-    callbacks = [checkpoint, latest, ResumeState(expected_step), CheckpointOnSigterm(last_path, on_write),
+    resume_state = ResumeState(expected_step)
+    callbacks = [checkpoint, latest, resume_state, CheckpointOnSigterm(last_path, on_write),
                  *logging_callbacks(cfg)]
     if ckpt_path is not None:  # read before the CSV logger starts (it deletes the file)
         callbacks.append(KeepCsvRows(csv_rows(output_dir / "metrics.csv")))
@@ -74,7 +75,9 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm:
 
     record.global_step = int(trainer.global_step)
     record.epochs = int(trainer.current_epoch)
-    record.train_samples_per_s = trainer.global_step * record.total_batch / max(fit_time, 1e-9)
+    # This attempt's speed: the steps it trained (not those of the run it continued) over its fit time.
+    trained = None if resume_state.start_step is None else trainer.global_step - resume_state.start_step
+    record.train_samples_per_s = None if not trained else trained * record.total_batch / max(fit_time, 1e-9)
     record.fit_time_s = fit_time
     record.final = clean_metrics(module.history[-1]) if module.history else None
     record.best = clean_metrics(module.best_val())
