@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -108,7 +109,8 @@ def test_claims_are_parsed_and_malformed_ones_named():
 
 
 def test_every_findings_file_names_rows_of_its_sweep_grid():
-    """Like sweeps/wandb/, sweeps/findings/ is kept in step with the Hydra grids."""
+    """Like sweeps/wandb/, sweeps/findings/ is kept in step with the Hydra grids. A row outside
+    the grid is one the sweep file's header runs into the same dir (`input_emb=plucker,petr,...`)."""
     sweeps = REPO / "sweeps"
     files = sorted((sweeps / "findings").glob("*.yaml"))
     assert {p.stem for p in files} >= {
@@ -124,8 +126,10 @@ def test_every_findings_file_names_rows_of_its_sweep_grid():
         claims = load_claims(path.stem, sweeps)
         assert claims.claims, path.name
         assert claims.reference is None or claims.reference in values, path.name
+        text = (sweeps / path.name).read_text()
+        header_rows = {v for m in re.finditer(rf"{re.escape(key)}=([\w,]+)", text) for v in m.group(1).split(",")}
         for claim in claims.claims:
-            assert set(claim.rows) <= set(values) and claim.key in (None, key), (path.name, claim)
+            assert set(claim.rows) <= set(values) | header_rows and claim.key in (None, key), (path.name, claim)
         assert f"sweeps/findings/{path.name}" in (sweeps / path.name).read_text(), "the sweep file names its claims"
 
 
