@@ -412,7 +412,7 @@ def test_sweep_study_tables_every_run_and_resumes(tiny_attention_sweep, monkeypa
     assert f"{np.mean(rays):.4f} ± {np.std(rays, ddof=1):.4f}" in row and "0.0068" in row
     page = (root / "docs" / "sw_attention.md").read_text()
     assert "- Command: `python src/attention.py sweep_dir=sw num_plot_samples=0 progress=false docs_dir=docs`" in page
-    assert "(4 evaluations)" in page and "- The checkpoints: `python src/train.py -m sweep=sw" in page
+    assert "summed over 4 evaluations" in page and "- The checkpoints: `python src/train.py -m sweep=sw" in page
     assert page.endswith(md)
 
     calls = []

@@ -298,7 +298,7 @@ def test_a_study_page_sums_its_evaluations_and_names_the_checkpoints(embedding_s
     text = page.read_text()
     assert page.name == "input_embeddings_rig_transfer.md" and text.startswith("# input_embeddings: rig transfer\n")
     assert f"- Command: `python src/rig_transfer.py sweep_dir={embedding_sweep} docs_dir=docs`" in text
-    assert "- Wall time: 1.5 min (2 evaluations); 1 evaluation(s) made before times were recorded" in text
+    assert "- Wall time: 1.5 min summed over 2 evaluations; 1 evaluation(s) made before times were recorded" in text
     assert "- The checkpoints: `python src/train.py -m sweep=input_embeddings`" in text
     assert re.search(r"- Commit: `[0-9a-f]{40}", text) and text.endswith("| table |\n")
 

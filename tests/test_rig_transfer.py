@@ -137,7 +137,7 @@ def test_rig_transfer_table_over_a_sweep(tiny_sweep):
     assert all(e["wall_time_s"] > 0 for e in results.values())
     page = (root / "docs" / "sw_rig_transfer.md").read_text()
     assert "- Command: `python src/rig_transfer.py sweep_dir=sw progress=false docs_dir=docs`" in page
-    assert "(10 evaluations)" in page and page.endswith((out / "rig_transfer.md").read_text())
+    assert "summed over 10 evaluations" in page and page.endswith((out / "rig_transfer.md").read_text())
     by = {(e["overrides"]["input_emb"], e["condition"]["name"]): e for e in results.values()}
     for emb in ("rays", "cam_idx"):
         # the nominal evaluation repeats the run's own test of its best checkpoint

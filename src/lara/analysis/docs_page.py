@@ -148,7 +148,8 @@ def write_study_page(docs_dir: str | Path, sweep_dir: str | Path, kind: str, scr
     name = Path(sweep_dir).name
     times = [e["wall_time_s"] for e in entries if e.get("wall_time_s") is not None]
     untimed = len(entries) - len(times)
-    wall = f"{sum(times) / 60:.1f} min ({len(times)} evaluations)" if times else "not recorded"
+    # Each entry's own time, whichever invocation made it (a re-run evaluates only what results.json lacks).
+    wall = f"{sum(times) / 60:.1f} min summed over {len(times)} evaluations" if times else "not recorded"
     if untimed:
         wall += f"; {untimed} evaluation(s) made before times were recorded"
     header = [
