@@ -300,6 +300,18 @@ def test_a_sweep_without_claims_says_so(tmp_path, sweeps):
     assert "| fourier | -4.5 [-10.9, +1.9] | 2 | 0.070 | -4.9 |" in text  # reference: the first row, rays
 
 
+def test_the_findings_page_tests_a_trend_over_the_grids_range_not_the_values_that_ran(tmp_path, sweeps):
+    """The grid's largest N has no run yet: the trend is undecided, as on the sweep's own page,
+    not narrowed to the values that ran."""
+    sweep_files(sweeps, "n", "      latents.N: 32,128,256\n      seed: 0,1\n", "findings:\n  - rising: latents.N\n")
+    multirun = tmp_path / "multirun"
+    ious(multirun / "n", "latents.N", {"32": [20, 21], "128": [25, 27]}, name="n")
+    text = write_findings(multirun, sweeps_dir=sweeps)["markdown"].read_text()
+    assert "| n | rising with latents.N (256 − 32) |" in text and "undecided: row 256 has no finished run" in text
+    page = write_report(multirun / "n", sweeps_dir=sweeps)["markdown"].read_text()
+    assert "| rising with latents.N (256 − 32) |" in page and "undecided: row 256 has no finished run" in page
+
+
 def test_the_findings_page_holds_every_sweep_and_names_those_without_runs(tmp_path, sweeps):
     sweep_files(sweeps, "emb", "      input_emb: rays,fourier\n      seed: 0,1,2\n",
                 "findings:\n  - above: [rays, fourier]\n")
