@@ -37,7 +37,6 @@ from lara.analysis.runs import (
     is_number,
     load_runs,
     metric_percent,
-    not_started,
     placed,
     seed_of,
     setting_label,
@@ -45,6 +44,7 @@ from lara.analysis.runs import (
     setting_sort_key,
     swept_keys,
     sweep_grid,
+    with_grid_points,
 )
 from lara.analysis.stats import PairedTest, holm_adjusted, paired_t, tost_p
 from lara.records import config_changes, is_result_neutral
@@ -424,10 +424,7 @@ def all_findings(multirun_root: str | Path, sweeps_dir: str | Path, metric: str,
         root = Path(multirun_root) / path.stem
         runs = load_runs(root) if root.is_dir() else []
         if runs:
-            if (Path(sweeps_dir) / f"{path.stem}.yaml").is_file():
-                # the grid's points without a run are rows too, as on the sweep's own page: a claim
-                # over the grid's range (rising from 64 to 512) is not narrowed to the values that ran
-                runs += not_started(runs, sweep_grid(path.stem, sweeps_dir), root)
+            runs = with_grid_points(runs, path.stem, sweeps_dir, root)
             judged.append(judge_sweep(runs, path.stem, sweeps_dir, metric, include_capped))
         else:
             without_runs.append(path.stem)

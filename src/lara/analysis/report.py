@@ -35,13 +35,12 @@ from lara.analysis.runs import (
     load_runs,
     mean_std,
     metric_percent,
-    not_started,
     placed,
     setting_label,
     setting_of,
     setting_sort_key,
     swept_keys,
-    sweep_grid,
+    with_grid_points,
 )
 from lara.paths import SWEEPS_DIR
 
@@ -421,8 +420,7 @@ def write_report(root: str | Path, out_dir: str | Path | None = None, metric: st
     runs = load_runs(root)
     name = sweep_name(runs, root)
     sweeps_dir = SWEEPS_DIR if sweeps_dir is None else Path(sweeps_dir)
-    if (sweeps_dir / f"{name}.yaml").exists():
-        runs += not_started(runs, sweep_grid(name, sweeps_dir), root)
+    runs = with_grid_points(runs, name, sweeps_dir, root)
     summary = summarise(runs, metric=metric, name=name, include_capped=include_capped)
     summary.beside = [beside_sweep(other, summary, include_capped=include_capped) for other in beside]
     summary.findings = judge_sweep(runs, name, sweeps_dir, metric=metric, include_capped=include_capped)

@@ -149,6 +149,15 @@ def not_started(runs: list[Run], grid: dict[str, list[str]], root: Path) -> list
     return missing
 
 
+def with_grid_points(runs: list[Run], sweep: str, sweeps_dir: Path, root: Path) -> list[Run]:
+    """`runs` and, when sweeps_dir holds the sweep's file, its grid's points without a run (as
+    not_started rows): a sweep's page and the findings table both count them, so a claim over the
+    grid's range (rising from 64 to 512) is not narrowed to the values that ran."""
+    if not (Path(sweeps_dir) / f"{sweep}.yaml").is_file():
+        return runs
+    return runs + not_started(runs, sweep_grid(sweep, sweeps_dir), root)
+
+
 def swept_keys(runs: list[Run]) -> list[str]:
     """Override keys whose value differs between runs, seed and result-neutral keys excluded, in first-seen order."""
     runs = placed(runs)
