@@ -123,6 +123,28 @@ def test_every_sweep_point_composes(path):
         assert str(cfg.hydra.sweep.dir) == f"multirun/{path.stem}"
 
 
+def test_a_swept_key_on_the_command_line_replaces_the_sweep_files_values():
+    """docs/sweeps.md splits a named sweep over processes (`seed=2 latents.L=4`): Hydra's basic
+    sweeper reads the sweep file's params, then the command line, and the later value of a key wins."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    path = REPO / "sweeps" / "sensitivity_L_pretrained_residual_cpu.yaml"
+    grid = grid_of(path)
+    assert grid == {"seed": ["0", "1", "2"], "latents.L": ["1", "2", "3", "4"]}
+    file_params = [f"{k}={','.join(v)}" for k, v in grid.items()]  # as BasicSweeper._parse_config gives them
+
+    def points(*command_line):
+        overrides = OverridesParser.create().parse_overrides([*file_params, *command_line])
+        (batch,) = BasicSweeper.split_arguments(overrides, max_batch_size=None)
+        return sorted(tuple(point) for point in batch)
+
+    assert len(points()) == 12
+    assert points("seed=2", "latents.L=4") == [("seed=2", "latents.L=4")]
+    assert points("seed=1") == [("seed=1", f"latents.L={v}") for v in "1234"]
+    assert points("latents.L=1,4", "seed=0") == [("seed=0", "latents.L=1"), ("seed=0", "latents.L=4")]
+
+
 # ---- launchers -------------------------------------------------------------------------------
 
 def test_slurm_launcher_writes_one_ddp_job_per_point(tmp_path, monkeypatch):
