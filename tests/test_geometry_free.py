@@ -4,6 +4,7 @@ the final checkpoint, and the encoder pretraining is one cached command that the
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import subprocess
@@ -237,6 +238,8 @@ def test_azimuth_curriculum_final_checkpoint_has_no_prior_and_ignores_extrinsics
         tmp_path)
     record = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert record["best"]["may_be_best"] and record["best"]["step"] > 2  # chosen after the fade only
+    # no encoder file (random start), and the process's thread count (run() sets OMP_NUM_THREADS=1)
+    assert record["encoder_weights"] is None and record["torch_threads"] == 1
     history = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=True)["lara_history"]
     assert [(h["step"], h["may_be_best"]) for h in history] == [(2, False), (4, True)]  # step 2: bias at 0.5
     ckpts = sorted((tmp_path / "run" / "checkpoints").glob("*.ckpt"))
@@ -291,6 +294,26 @@ def test_the_recipe_loads_the_pretrained_encoder(pretrained):
     # A fresh encoder differs: the weights come from the file.
     fresh = tiny_model(compose(["experiment=tiny", "trainability=latent_competition"])).encoder.state_dict()
     assert not torch.equal(fresh["fuse.0.0.weight"], saved["fuse.0.0.weight"])
+
+
+def test_a_runs_record_names_the_encoder_file_it_started_from(pretrained, tmp_path):
+    """Two machines pretrain different bytes from the same settings: the record says which file, by
+    its sha256, and how it was made; a run given encoder.checkpoint names that file the same way."""
+    from lara.training.build import encoder_weights_file
+
+    overrides, path = pretrained[0], pretrained[1]
+    run("train.py", ["experiment=tiny", "trainability=pretrained_encoder", *overrides, "run_test=false",
+                     "hydra.run.dir=run"], tmp_path)
+    record = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    made = json.loads(path.with_suffix(".json").read_text())
+    assert record["status"] == "ok"
+    assert record["encoder_weights"] == {"path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+                                         "eval_mask_iou": made["eval_mask_iou"], "threads": made["threads"]}
+    own = tmp_path / "own.pt"
+    own.write_bytes(path.read_bytes() + b"other bytes")
+    cfg = compose(["experiment=tiny", f"encoder.checkpoint={own}"])
+    assert encoder_weights_file(cfg) == {"path": str(own), "sha256": hashlib.sha256(own.read_bytes()).hexdigest()}
+    assert encoder_weights_file(compose(["experiment=tiny"])) is None
 
 
 def test_an_unfused_encoder_takes_the_backbone_of_its_fused_twins_checkpoint(pretrained):

@@ -1,7 +1,9 @@
-"""Files written whole or not at all: a crash never leaves a half-written record or cache file."""
+"""Files written whole or not at all: a crash never leaves a half-written record or cache file; and
+a file named by its content (file_sha256), for the records that say which file a run read."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -36,3 +38,12 @@ def read_json(path: Path):
         return json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError):
         return None
+
+
+def file_sha256(path: Path) -> str:
+    """The hex sha256 of the file's bytes, read in 1 MiB blocks (a paper encoder's file is ~70 MB)."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

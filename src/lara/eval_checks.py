@@ -8,11 +8,9 @@ Imports no torch, as lara.config_checks.
 
 from __future__ import annotations
 
-import hashlib
-from pathlib import Path
-
 from omegaconf import DictConfig, OmegaConf
 
+from lara.atomic import file_sha256
 from lara.config_checks import ConfigError, show
 from lara.model_keys import LARA_TARGET, model_target, without_lara_keys
 from lara.records import flat_config
@@ -71,13 +69,9 @@ def _model_part(config: dict) -> dict:
 
 def checkpoint_identity(path, ckpt: dict) -> dict:
     """What eval's metrics.json records of the checkpoint it evaluated: its file's sha256 and model config."""
-    digest = hashlib.sha256()
-    with Path(path).open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
     config = ckpt.get("lara_config") or {}
     return {
-        "checkpoint_sha256": digest.hexdigest(),
+        "checkpoint_sha256": file_sha256(path),
         "checkpoint_model": _model_part(config),
         "checkpoint_choices": ckpt.get("lara_choices"),
     }

@@ -273,6 +273,10 @@ class RunRecord:
     total_batch: int | None = None  # per device x devices x nodes x accumulation, set when the Trainer exists
     batchnorm_samples: int | None = None  # samples a batch-norm layer normalises over per forward (official code: 8)
     recipe_differences: dict | None = None  # keys where the run differs from its experiment alone (None: no experiment)
+    # What a same-config re-run needs to be bit-for-bit this run, beside the config: the float sums'
+    # order follows the thread count, and the encoder file's bytes differ between machines.
+    torch_threads: int | None = None  # torch.get_num_threads() of the process that trained (None: not recorded)
+    encoder_weights: dict | None = None  # lara.training.build.encoder_weights_file: {"path", "sha256", ...}
     commit: str | None = None  # the checkout that trained it (lara.paths.git_commit); None: made before it was recorded
     started_at: str | None = None  # this attempt's start and end, UTC ISO 8601 (None: killed, or made before
     ended_at: str | None = None  # they were recorded): a sweep page merges them into the machine's busy time

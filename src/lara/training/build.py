@@ -68,6 +68,26 @@ def build_model(cfg: DictConfig, *, num_cameras: int, grid: BevGrid, num_outputs
     return _build_model(cfg, encoder_cfg, **data)
 
 
+def encoder_weights_file(cfg: DictConfig) -> dict | None:
+    """The file build_model loaded the encoder's weights from, named by its content: {"path", "sha256"},
+    and for the recipe's pretrained encoder how that file was made ("eval_mask_iou", "threads", from
+    the record pretraining keeps beside it). Two machines pretrain different files from the same
+    settings (the sums' order depends on the CPU and the thread count), so the settings alone do not
+    say which weights a run started from. None: timm's own weights or a random start.
+    Call it after build_model: the recipe's file exists then."""
+    from lara.atomic import file_sha256, read_json
+
+    if cfg.get("encoder_pretraining") is not None:
+        from lara.training.pretrain_encoder import checkpoint_path
+
+        path = checkpoint_path(cfg.encoder, cfg.encoder_pretraining)
+        made = read_json(path.with_suffix(".json")) or {}
+        return {"path": str(path), "sha256": file_sha256(path),
+                "eval_mask_iou": made.get("eval_mask_iou"), "threads": made.get("threads")}
+    checkpoint = cfg.encoder.get("checkpoint")
+    return None if not checkpoint else {"path": str(checkpoint), "sha256": file_sha256(Path(checkpoint).expanduser())}
+
+
 def _build_model(cfg: DictConfig, encoder_cfg, *, num_cameras: int, grid: BevGrid, num_outputs: int,
                  image_size: tuple) -> torch.nn.Module:
     try:

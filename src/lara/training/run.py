@@ -22,6 +22,7 @@ import traceback
 from contextlib import contextmanager
 from pathlib import Path
 
+import torch
 from lightning.pytorch.utilities import rank_zero_only
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 from omegaconf import DictConfig, OmegaConf
@@ -34,6 +35,7 @@ from lara.training import resume, shared_runs
 from lara.run_lock import RunDirBusy, hold_run_dir
 from lara.training.checkpoints import SIGTERM_EXIT, check_checkpoint, sigterm_ends_the_run
 from lara.hydra_context import hydra_context
+from lara.training.build import encoder_weights_file
 from lara.training.fit import build, finish_wandb, fit
 from lara.recipe import recipe_differences
 from lara.records import CHOICE_GROUPS, HPARAM_KEYS, RunRecord, result_config, utc_iso
@@ -164,6 +166,7 @@ def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, mu
         dm, module = build(cfg, choices)
     except BaseException as e:  # noqa: BLE001 - a finished run (or an unreadable record) is left as it was
         return _failed(record, e, start, metrics_path, multirun, write=not (state.finished or state.record_error))
+    record.encoder_weights = encoder_weights_file(cfg)
     output_dir.mkdir(parents=True, exist_ok=True)
     record.previous_run = resume.apply(decision, state, output_dir)
     record.write(metrics_path)
@@ -172,6 +175,8 @@ def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, mu
         """A SIGKILL loses at most the time since this: the record names the checkpoint a re-run continues."""
         record.global_step, record.epochs = int(trainer.global_step), int(trainer.current_epoch)
         record.checkpoint_last = path
+        # read while training: a DDP launcher without OMP_NUM_THREADS sets the count when fit starts
+        record.torch_threads = torch.get_num_threads()
         record.wall_time_s = time.time() - start
         record.write(metrics_path)
 
@@ -184,6 +189,7 @@ def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, mu
     finally:
         finish_wandb()
     record.wall_time_s, record.ended_at = time.time() - start, utc_iso(time.time())
+    record.torch_threads = torch.get_num_threads()
     record.write(metrics_path)
     if rank_zero_only.rank == 0:
         print_summary(record.to_dict(), title=f"{cfg.name}: {output_dir}")
