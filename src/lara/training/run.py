@@ -164,9 +164,9 @@ def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, mu
     record.started_at = utc_iso(time.time())
     try:
         dm, module = build(cfg, choices)
+        record.encoder_weights = encoder_weights_file(cfg)  # the file build read, so it is there to hash
     except BaseException as e:  # noqa: BLE001 - a finished run (or an unreadable record) is left as it was
         return _failed(record, e, start, metrics_path, multirun, write=not (state.finished or state.record_error))
-    record.encoder_weights = encoder_weights_file(cfg)
     output_dir.mkdir(parents=True, exist_ok=True)
     record.previous_run = resume.apply(decision, state, output_dir)
     record.write(metrics_path)
