@@ -5,6 +5,7 @@ import importlib.util
 import re
 
 import pytest
+import torch
 
 from helpers.config import CONF
 
@@ -23,8 +24,20 @@ def _rows(out: str) -> list[tuple[str, str, int, float]]:
     return [(p, m, int(b), float(r)) for p, m, b, r in rows]
 
 
+@pytest.fixture
+def one_thread():
+    """torch 2.14.1's oneDNN bf16 convolution weight-gradient corrupts the heap with 2 threads on an
+    AVX512-BF16 CPU (AMD EPYC, 2026-12-24: SIGSEGV / SIGABRT in mkldnn_convolution_backward_weights,
+    6 of 6 runs of the tiny bf16 step; 5 of 5 pass on 1 thread). The test is of the script, not of
+    that kernel: one thread, the count restored after."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.mark.parametrize("model", ["lara", "lift_splat", "cvt", "simple_bev"])
-def test_every_precision_gives_a_rate_for_every_model_on_the_cpu_path(model, capsys):
+def test_every_precision_gives_a_rate_for_every_model_on_the_cpu_path(model, capsys, one_thread):
     assert _bench().main(["--device", "cpu", "--experiment", "tiny", "--batches", "1", "--steps", "1",
                           "--modes", "eager", f"model={model}"]) == 0
     rows = _rows(capsys.readouterr().out)
