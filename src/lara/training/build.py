@@ -13,6 +13,7 @@ from hydra.utils import get_class, instantiate
 from lightning.pytorch.loggers import WandbLogger
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from lara.atomic import file_sha256, read_json
 from lara.config_checks import user_key
 from lara.data.datamodule import BevDataModule
 from lara.embeddings.input import InputEmbedding
@@ -75,8 +76,6 @@ def encoder_weights_file(cfg: DictConfig) -> dict | None:
     settings (the sums' order depends on the CPU and the thread count), so the settings alone do not
     say which weights a run started from. None: timm's own weights or a random start.
     Call it after build_model: the recipe's file exists then."""
-    from lara.atomic import file_sha256, read_json
-
     if cfg.get("encoder_pretraining") is not None:
         from lara.training.pretrain_encoder import checkpoint_path
 
