@@ -12,6 +12,9 @@ eval:
   drop_cameras: []         # e.g. [CAM_BACK]: those cameras are removed from every sample
   extrinsic_noise_deg: 0.0 # std of a random yaw/pitch/roll added to each camera's calibration
   noise_seed: 0
+  num_samples: null        # evaluate the first N samples of the split instead of the checkpoint's
+                           # data.num_val / num_test (SimScenes: samples are fixed by their index, so
+                           # the first 200 are the training run's own 200; nuScenes splits are fixed)
 
 hydra:
   callbacks:

@@ -1,4 +1,4 @@
-"""Evaluate a checkpoint: `python src/eval.py ckpt_path=<file> [data=...] [eval.drop_cameras=[CAM_BACK]]`."""
+"""Evaluate a checkpoint: `python src/eval.py ckpt_path=<file> [data=...] [eval.drop_cameras=[CAM_BACK]] [eval.num_samples=1000]`."""
 
 import hydra
 from omegaconf import DictConfig

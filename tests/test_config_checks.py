@@ -276,6 +276,49 @@ def test_eval_metrics_record_the_checkpoints_hash_and_model(tiny_run, tmp_path):
     assert record["checkpoint_choices"]["input_emb"] == "fourier"
 
 
+def test_eval_num_samples_evaluates_that_many_samples_of_the_split(tiny_run, tmp_path, monkeypatch):
+    """The final weights on a larger held-out set: eval.num_samples replaces the checkpoint's
+    data.num_test for the evaluation only, and metrics.json says how many samples it scored."""
+    from lara.evaluation import evaluate_checkpoint as eval_checkpoint
+
+    built = []
+    real = eval_checkpoint.build_datamodule
+    monkeypatch.setattr(eval_checkpoint, "build_datamodule", lambda cfg: built.append(real(cfg)) or built[-1])
+    monkeypatch.chdir(tmp_path)  # outside Hydra, evaluate() writes metrics.json in the cwd
+    ckpt = tiny_run / "checkpoints" / "last.ckpt"
+    for n, expected in ((None, 4), (6, 6)):  # tiny's data.num_test is 4
+        given = [] if n is None else [f"eval.num_samples={n}"]
+        record = eval_checkpoint.evaluate(compose([f"ckpt_path={ckpt}", *given], config_name="eval"))
+        assert len(built[-1].dataset("test")) == expected
+        assert record.num_samples == expected
+        assert json.loads((tmp_path / "metrics.json").read_text())["num_samples"] == expected
+        assert 0.0 <= record.values["test/iou"] <= 1.0
+
+
+@pytest.mark.parametrize("value, message", [
+    (0, "eval.num_samples=0: a positive whole number of samples, or null"),
+    (2.5, "eval.num_samples=2.5: a positive whole number of samples, or null"),
+    (True, "eval.num_samples=True: a positive whole number of samples, or null"),
+])
+def test_eval_num_samples_refuses_what_is_not_a_count(value, message):
+    from lara.evaluation.evaluate_checkpoint import split_size
+
+    with pytest.raises(ConfigError) as e:
+        split_size(value, "test", {"_target_": "lara.data.simscenes.SimScenesDataModule", "num_test": 200})
+    assert str(e.value) == message
+
+
+def test_eval_num_samples_is_refused_for_a_dataset_with_fixed_splits():
+    from lara.evaluation.evaluate_checkpoint import split_size
+
+    nuscenes = compose(["data=nuscenes"]).data
+    assert split_size(None, "val", nuscenes) == ({}, None)  # nothing asked, nothing refused
+    with pytest.raises(ConfigError, match=r"eval.num_samples=1000: the data config \(lara.data.nuscenes.* has no "
+                                          r"num_val key: its val split has a fixed size"):
+        split_size(1000, "val", nuscenes)
+    assert split_size(1000, "val", {"num_val": 200}) == ({"num_val": 1000}, 1000)
+
+
 @pytest.mark.parametrize("script", ["train.py", "eval.py"])
 def test_an_output_dir_that_cannot_be_created_is_named_in_one_line(script, tmp_path):
     (tmp_path / "a_file").write_text("")

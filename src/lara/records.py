@@ -338,6 +338,7 @@ class EvalRecord:
     overrides: list[str] = field(default_factory=list)
     drop_cameras: list[str] = field(default_factory=list)
     extrinsic_noise_deg: float = 0.0
+    num_samples: int | None = None  # samples of the split evaluated (None: not known, a dataset's fixed split)
     wall_time_s: float | None = None
     output_dir: str | None = None
     # which model was evaluated (lara.eval_checks.checkpoint_identity): the file's hash, the
@@ -353,7 +354,7 @@ class EvalRecord:
             "checkpoint_model": self.checkpoint_model, "checkpoint_choices": self.checkpoint_choices,
             "split": self.split, "overrides": self.overrides,
             "drop_cameras": self.drop_cameras, "extrinsic_noise_deg": self.extrinsic_noise_deg,
-            self.split: clean_metrics(self.values), "wall_time_s": self.wall_time_s, "output_dir": self.output_dir,
+            "num_samples": self.num_samples, self.split: clean_metrics(self.values), "wall_time_s": self.wall_time_s, "output_dir": self.output_dir,
             **self.extra,
         }
 

@@ -110,6 +110,25 @@ def evaluate_checkpoint(
     return module.history[-1] if module.history else None
 
 
+def split_size(num_samples, split: str, data_cfg) -> tuple[dict, int | None]:
+    """eval.num_samples as a change of the data config, and the number of samples the split then has.
+
+    ({"num_test": N}, N) when given; ({}, the data config's own num_<split>, or None where the dataset
+    fixes its splits, as nuScenes) when null.
+    """
+    key = f"num_{split}"
+    own = data_cfg.get(key) if data_cfg is not None else None
+    if num_samples is None:
+        return {}, own if isinstance(own, int) else None
+    if isinstance(num_samples, bool) or not isinstance(num_samples, int) or num_samples < 1:
+        raise ConfigError(f"eval.num_samples={num_samples!r}: a positive whole number of samples, or null")
+    if data_cfg is None or key not in data_cfg:
+        target = data_cfg.get("_target_") if data_cfg is not None else None
+        raise ConfigError(f"eval.num_samples={num_samples}: the data config ({target}) has no {key} key: "
+                          f"its {split} split has a fixed size")
+    return {key: num_samples}, num_samples
+
+
 def evaluate(cfg: DictConfig) -> EvalRecord:
     """src/eval.py: evaluate a checkpoint on a split, write metrics.json in the eval output dir."""
     output_dir, _, overrides, _ = hydra_context()
@@ -117,14 +136,19 @@ def evaluate(cfg: DictConfig) -> EvalRecord:
     drop, noise = list(cfg.eval.drop_cameras), float(cfg.eval.extrinsic_noise_deg)
     start = time.time()
     ckpt_path, ckpt = load_checkpoint(cfg.ckpt_path)
-    check_eval_overrides(cfg, upgraded_config(dict(ckpt.get("lara_config") or {})))
+    stored = upgraded_config(dict(ckpt.get("lara_config") or {}))
+    check_eval_overrides(cfg, stored)
+    data = cfg.get("data")
+    data_updates, num_samples = split_size(cfg.eval.get("num_samples"), cfg.split,
+                                           data if data is not None else stored.get("data"))
     values = evaluate_checkpoint(
         ckpt_path,
         checkpoint=ckpt,
         trainer_cfg=cfg.trainer,
         split=cfg.split,
-        data=cfg.get("data"),
+        data=data,
         grid=cfg.get("grid"),
+        data_updates=data_updates,
         drop_cameras=drop,
         extrinsic_noise_deg=noise,
         noise_seed=cfg.eval.noise_seed,
@@ -139,6 +163,7 @@ def evaluate(cfg: DictConfig) -> EvalRecord:
         overrides=overrides,
         drop_cameras=drop,
         extrinsic_noise_deg=noise,
+        num_samples=num_samples,
         wall_time_s=time.time() - start,
         output_dir=str(output_dir.resolve()),
     )
