@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -274,6 +275,9 @@ def test_eval_metrics_record_the_checkpoints_hash_and_model(tiny_run, tmp_path):
     assert record["checkpoint_model"]["input_emb"]["_target_"] == "lara.embeddings.input.FourierEmbedding"
     assert record["checkpoint_model"]["latents"]["N"] == 8
     assert record["checkpoint_choices"]["input_emb"] == "fourier"
+    # the summary table shows the evaluated split's IoU, and no training rows it has no value for
+    assert re.search(r"val val/iou\s", p.stdout), p.stdout
+    assert "num_samples" in p.stdout and "num_params" not in p.stdout
 
 
 def test_eval_num_samples_evaluates_that_many_samples_of_the_split(tiny_run, tmp_path, monkeypatch):

@@ -168,5 +168,6 @@ def evaluate(cfg: DictConfig) -> EvalRecord:
         output_dir=str(output_dir.resolve()),
     )
     record.write(output_dir / "metrics.json")
-    print_summary({"status": "ok", cfg.split: values}, title=f"eval {ckpt_path.name} on {cfg.split}")
+    print_summary({"status": "ok", cfg.split: values, "num_samples": num_samples, "wall_time_s": record.wall_time_s},
+                  title=f"eval {ckpt_path.name} on {cfg.split}")
     return record
