@@ -336,6 +336,64 @@ def test_an_unfused_encoder_takes_the_backbone_of_its_fused_twins_checkpoint(pre
         checkpoint_path({**unfused, "taps": ["a", "b"]}, cfg.encoder_pretraining)
 
 
+def test_the_depth_pretraining_has_its_own_file_and_reports_its_depth_error(tmp_path):
+    """encoder_pretraining=vehicle_masks_depth (at tiny sizes): a file of its own task name, a
+    record with the held-out depth error, and an encoder a training run of the same choice loads."""
+    overrides = ["encoder_pretraining=vehicle_masks_depth", *TINY_PRETRAINING,
+                 f"encoder_pretraining.cache_dir={tmp_path / 'encoders'}"]
+    out = run("pretrain_encoder.py", [*overrides, "hydra.run.dir=run"], tmp_path).stdout
+    (path,) = (tmp_path / "encoders").glob("*.pt")
+    assert "-vehicle_masks_depth-" in path.name and str(path) in out and "depth |log error|" in out
+    record = json.loads(path.with_suffix(".json").read_text())
+    assert record["settings"]["pretraining"]["depth_weight"] == 0.5
+    assert math.isfinite(record["eval_depth_log_l1"]) and record["eval_depth_log_l1"] > 0
+    model = tiny_model(compose(["experiment=tiny", "trainability=pretrained_encoder", *overrides]))
+    saved = torch.load(path, weights_only=True)
+    assert all(torch.equal(model.encoder.state_dict()[k], v) for k, v in saved.items())
+
+
+def test_the_depth_loss_is_the_log_error_over_pixels_that_show_a_surface():
+    from lara.training.pretrain_encoder import DEPTH_RANGE, depth_l1, log_depth_target
+
+    depth = torch.tensor([[[2.0, math.inf], [0.1, 500.0]]])  # a pixel, the sky, nearer and farther than the range
+    target, valid = log_depth_target(depth)
+    assert valid.tolist() == [[[True, False], [True, True]]]
+    assert torch.allclose(target[valid], torch.log(torch.tensor([2.0, DEPTH_RANGE[0], DEPTH_RANGE[1]])))
+    pred = torch.log(torch.tensor([[[4.0, 1.0], [DEPTH_RANGE[0], DEPTH_RANGE[1]]]]))
+    assert depth_l1(pred, depth).item() == pytest.approx(math.log(2.0) / 3)  # the sky pixel counts nothing
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["encoder_pretraining.task=vehicle_masks_depth"],
+     "encoder_pretraining.depth_weight=None: task=vehicle_masks_depth needs a weight > 0 for its depth loss"),
+    (["encoder_pretraining=vehicle_masks_depth", "encoder_pretraining.depth_weight=0"],
+     "encoder_pretraining.depth_weight=0: task=vehicle_masks_depth needs a weight > 0 for its depth loss"),
+    (["encoder_pretraining.depth_weight=1.0"],
+     "encoder_pretraining.depth_weight=1.0: only task=vehicle_masks_depth has a depth loss (task=vehicle_masks); "
+     "set it to null or choose that task"),
+])
+def test_a_depth_weight_without_its_task_or_a_task_without_its_weight_is_refused(overrides, message, tmp_path):
+    from lara.training.pretrain_encoder import checkpoint_path
+
+    cfg = compose(["experiment=tiny", "trainability=pretrained_encoder", *overrides,
+                   f"encoder_pretraining.cache_dir={tmp_path}"])
+    with pytest.raises(ValueError) as e:
+        checkpoint_path(cfg.encoder, cfg.encoder_pretraining)
+    assert str(e.value) == message
+
+
+def test_an_option_left_null_keeps_the_file_of_the_settings_before_it(tmp_path):
+    """depth_weight came after the first pretrained files: null, it is not in the key, so the default
+    recipe still finds the encoder it pretrained before (the same name from the same settings)."""
+    from lara.training.pretrain_encoder import checkpoint_path
+
+    cfg = compose(["trainability=pretrained_encoder", f"encoder_pretraining.cache_dir={tmp_path}"])
+    settings = OmegaConf.to_container(cfg.encoder_pretraining, resolve=True)
+    assert settings.pop("depth_weight") is None
+    assert checkpoint_path(cfg.encoder, cfg.encoder_pretraining) == checkpoint_path(cfg.encoder, settings)
+    assert checkpoint_path(cfg.encoder, cfg.encoder_pretraining).name == "mobilenetv3_small_100-vehicle_masks-f3f63bf00a49bf99.pt"
+
+
 def test_a_run_whose_encoder_is_not_cached_pretrains_it_first(pretrained, tmp_path, caplog):
     """Other settings (3 steps instead of 2) into an empty cache: building the model pretrains
     them, says so, and loads what it wrote; a second build finds the file and trains nothing, and

@@ -170,3 +170,53 @@ def test_mosaic_plots_forward_up_and_left_on_the_left(tmp_path):
     import cv2
 
     assert cv2.imread(str(out)).shape[0] == 112 and cv2.imread(str(tmp_path / "s.png")).shape[1] == 900
+
+
+def _ray_cast_depth(scene: Scene, k: np.ndarray, pose: np.ndarray, hw) -> np.ndarray:
+    """Depth z [H, W] by casting each pixel's ray against every part box (slab test) and the ground:
+    the nearest hit, computed without the renderer's buffer or painter's order."""
+    from lara.data.simscenes.objects import object_parts
+
+    h, w = hw
+    v, u = np.mgrid[0:h, 0:w]
+    rays = np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3) @ np.linalg.inv(k).T @ pose[:3, :3].T  # ego, z_cam = 1
+    origin = pose[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        best = np.where(rays[:, 2] < 0, -origin[2] / rays[:, 2], np.inf)  # the ground z = 0
+        for obj in scene.objects:
+            c, s = math.cos(obj.yaw), math.sin(obj.yaw)
+            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            for (ox, oy, oz), (pl, pw, ph), _ in object_parts(obj.cls, obj.size, obj.colour):
+                centre = np.array([obj.center[0] + c * ox - s * oy, obj.center[1] + s * ox + c * oy, oz])
+                o, r = rot.T @ (origin - centre), rays @ rot  # the part's frame
+                lo, hi = np.array([-pl / 2, -pw / 2, 0.0]), np.array([pl / 2, pw / 2, ph])
+                t1, t2 = (lo - o) / r, (hi - o) / r
+                t_in, t_out = np.nanmax(np.minimum(t1, t2), 1), np.nanmin(np.maximum(t1, t2), 1)
+                hit = (t_out >= t_in) & (t_in > 0)
+                best = np.where(hit & (t_in < best), t_in, best)
+    return best.reshape(h, w)
+
+
+def test_the_depth_of_each_pixel_is_where_its_ray_first_meets_the_scene():
+    """Rendering.depth (the planes of the buffer's quads) against an independent ray cast, on a full
+    scene, every camera. They differ where the rasteriser and the pixel's centre ray disagree on
+    which surface a pixel shows: polygon edges, between objects and between the parts of one object
+    (measured on samples 0-2: 93-96 % of all pixels agree, 97-99 % of those inside an object or the
+    background). A wrong plane or frame agrees almost nowhere."""
+    import cv2
+
+    ds = make(n=1)
+    d = ds.render_details(0)
+    depth, ids = d["rendering"].depth, d["rendering"].ids
+    assert depth.shape == ids.shape and depth.dtype == np.float32
+    agree = inner_agree = total = inner_total = 0
+    for c in range(len(ds.cameras)):
+        ref = _ray_cast_depth(d["scene"], d["intrinsics"][c].astype(np.float64),
+                              d["cam_to_ego"][c].astype(np.float64), depth.shape[1:])
+        ok = (np.isinf(ref) & np.isinf(depth[c])) | np.isclose(depth[c], ref, rtol=1e-3, atol=1e-3)
+        block = np.ones((3, 3), np.uint8)  # pixels whose 3 x 3 neighbours show the same object (or none)
+        inner = cv2.dilate(ids[c].astype(np.float32), block) == cv2.erode(ids[c].astype(np.float32), block)
+        agree, total = agree + int(ok.sum()), total + ok.size
+        inner_agree, inner_total = inner_agree + int(ok[inner].sum()), inner_total + int(inner.sum())
+        assert np.isfinite(depth[c][ids[c] > 0]).all() and (depth[c] > 0).all()  # an object pixel has a depth
+    assert agree / total > 0.92 and inner_agree / inner_total > 0.95, (agree / total, inner_agree / inner_total)

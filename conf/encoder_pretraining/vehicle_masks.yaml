@@ -2,6 +2,8 @@
 # lara.training.pretrain_encoder): a task with no BEV geometry and no calibration. Every key but
 # cache_dir and log_every is part of the checkpoint's cache key.
 task: vehicle_masks        # per pixel of each camera image: does it show a vehicle (renderer id buffer)
+                           # | vehicle_masks_depth (and the log of its depth: encoder_pretraining=vehicle_masks_depth)
+depth_weight: null         # vehicle_masks_depth: weight of the log-depth L1 loss beside the mask BCE (required there)
 num_samples: 1000          # SimScenes train-split samples (x 6 cameras) to train on: indices 0..num_samples-1
 eval_samples: 50           # the next train-split samples, for the mask IoU it reports (never val / test)
 data_seed: 0               # the SimScenes seed (= data.seed of the BEV training)

@@ -1,11 +1,14 @@
-"""Pretrain the image encoder on SimScenes per-camera vehicle masks, once, cached.
+"""Pretrain the image encoder on SimScenes per-camera vehicle masks (and depth), once, cached.
 
 The paper starts from an ImageNet-pretrained EfficientNet-B4; the CPU encoder has no such
 weights here. This pretraining gives it features for vehicles with a task that needs no BEV
 geometry and no calibration: for every pixel of every camera image, does it show a vehicle
 (lara.data.simscenes.camera_masks)? A small head on the encoder's stride-8 map (conv3x3 ->
 ReLU -> conv1x1, logits upsampled bilinearly to the image) is trained with it by BCE and then
-dropped. What is kept is the encoder's state dict (backbone and fusion convs), at a path keyed
+dropped. The task vehicle_masks_depth gives the head a second output, the log of each pixel's
+depth (the renderer's, lara.data.simscenes.renderer), trained by L1 beside the masks with the
+weight depth_weight: a target of the pretraining only, never an input of the BEV model.
+What is kept is the encoder's state dict (backbone and fusion convs), at a path keyed
 by a hash of every setting that changes it (`checkpoint_path`): a second call with the same
 settings finds it and trains nothing. `trainability=pretrained_encoder` loads it, and a training
 run that finds none pretrains it first (`ensure_checkpoint`, lara.training.build).
@@ -41,7 +44,9 @@ log = logging.getLogger(__name__)
 
 # Bump whenever this file changes what a pretraining produces: old checkpoints are then not reused.
 PRETRAIN_VERSION = 1
-TASKS = ("vehicle_masks",)
+TASKS = ("vehicle_masks", "vehicle_masks_depth")
+# Depth targets are clamped to this range (m) before their log: the nearest face and the far ground.
+DEPTH_RANGE = (0.5, 100.0)
 # Settings that change where the checkpoint is kept, not what it holds.
 UNKEYED = ("cache_dir", "log_every")
 
@@ -83,13 +88,22 @@ def pretraining_settings(encoder_cfg, pretraining) -> dict:
             "encoder.pretrained (timm) or from scratch, and trainability=pretrained_encoder sets the "
             "checkpoint itself; set encoder.checkpoint=null"
         )
-    if pretraining.get("task") not in TASKS:
-        raise ValueError(f"encoder_pretraining.task={pretraining.get('task')!r}: must be one of {list(TASKS)}")
+    task, depth_weight = pretraining.get("task"), pretraining.get("depth_weight")
+    if task not in TASKS:
+        raise ValueError(f"encoder_pretraining.task={task!r}: must be one of {list(TASKS)}")
+    is_weight = isinstance(depth_weight, (int, float)) and not isinstance(depth_weight, bool) and depth_weight > 0
+    if task == "vehicle_masks_depth" and not is_weight:
+        raise ValueError(f"encoder_pretraining.depth_weight={depth_weight!r}: task=vehicle_masks_depth needs a "
+                         "weight > 0 for its depth loss")
+    if task != "vehicle_masks_depth" and depth_weight is not None:
+        raise ValueError(f"encoder_pretraining.depth_weight={depth_weight!r}: only task=vehicle_masks_depth has a "
+                         f"depth loss (task={task}); set it to null or choose that task")
     return {
         "pretrain_version": PRETRAIN_VERSION,
         "render_version": RENDER_VERSION,
         "encoder": {k: v for k, v in encoder_cfg.items() if k != "checkpoint"},
-        "pretraining": {k: v for k, v in pretraining.items() if k not in UNKEYED},
+        # A setting left null is left out, so a new option keeps the files of the settings before it.
+        "pretraining": {k: v for k, v in pretraining.items() if k not in UNKEYED and v is not None},
     }
 
 
@@ -131,9 +145,10 @@ def _one_pretraining_at_a_time(path: Path):
         yield  # the kernel drops the lock when the file closes, however the holder ends
 
 
-def mask_head(in_channels: int, hidden: int) -> nn.Sequential:
-    """Per-pixel vehicle logit at stride 8: [N, c, h, w] -> [N, 1, h, w]."""
-    return nn.Sequential(nn.Conv2d(in_channels, hidden, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(hidden, 1, 1))
+def mask_head(in_channels: int, hidden: int, outputs: int = 1) -> nn.Sequential:
+    """Per-pixel maps at stride 8: [N, c, h, w] -> [N, outputs, h, w] (the vehicle logit, then the log depth)."""
+    return nn.Sequential(nn.Conv2d(in_channels, hidden, 3, padding=1), nn.ReLU(inplace=True),
+                         nn.Conv2d(hidden, outputs, 1))
 
 
 def _normalise(images_uint8: torch.Tensor) -> torch.Tensor:
@@ -144,24 +159,46 @@ def _normalise(images_uint8: torch.Tensor) -> torch.Tensor:
     return ((x - mean) / std).contiguous(memory_format=torch.channels_last)
 
 
-def _logits(encoder: nn.Module, head: nn.Module, images_uint8: torch.Tensor) -> torch.Tensor:
-    """[N, H, W, 3] uint8 -> vehicle logits [N, H, W] at full resolution."""
+def _head_maps(encoder: nn.Module, head: nn.Module, images_uint8: torch.Tensor) -> torch.Tensor:
+    """[N, H, W, 3] uint8 -> the head's maps [N, outputs, H, W] at full resolution (channel 0: vehicle logit)."""
     h, w = images_uint8.shape[1:3]
-    out = head(encoder(_normalise(images_uint8)))  # [N, 1, h/8, w/8]
-    return F.interpolate(out, size=(h, w), mode="bilinear", align_corners=False)[:, 0]
+    out = head(encoder(_normalise(images_uint8)))  # [N, outputs, h/8, w/8]
+    return F.interpolate(out, size=(h, w), mode="bilinear", align_corners=False)
+
+
+def log_depth_target(depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Depth [N, H, W] (m, inf = sky) -> (log of the depth clamped to DEPTH_RANGE, mask of the pixels with one)."""
+    valid = torch.isfinite(depth)
+    return torch.log(depth.nan_to_num(posinf=DEPTH_RANGE[1]).clamp(*DEPTH_RANGE)), valid
+
+
+def depth_l1(pred_log: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+    """Mean |log depth error| over the pixels that show a surface (sky has no depth)."""
+    target, valid = log_depth_target(depth)
+    return (pred_log - target).abs()[valid].mean()
 
 
 @torch.no_grad()
-def mask_iou(encoder: nn.Module, head: nn.Module, images: torch.Tensor, masks: torch.Tensor, batch: int) -> float:
-    """IoU of the predicted vehicle pixels (logit > 0) over all the given images."""
+def held_out_scores(encoder: nn.Module, head: nn.Module, images: torch.Tensor, masks: torch.Tensor, batch: int,
+                    depths: torch.Tensor | None = None) -> dict:
+    """IoU of the predicted vehicle pixels (logit > 0) over all the given images, and with `depths`
+    the mean |log depth error| over their pixels that show a surface."""
     encoder.eval(), head.eval()
     inter = union = 0
+    err_sum, err_count = 0.0, 0
     for i in range(0, len(images), batch):
-        pred = _logits(encoder, head, images[i : i + batch]) > 0
-        gt = masks[i : i + batch]
+        maps = _head_maps(encoder, head, images[i : i + batch])
+        pred, gt = maps[:, 0] > 0, masks[i : i + batch]
         inter += int((pred & gt).sum())
         union += int((pred | gt).sum())
-    return inter / union if union else float("nan")
+        if depths is not None:
+            target, valid = log_depth_target(depths[i : i + batch])
+            err_sum += float((maps[:, 1] - target).abs()[valid].sum())
+            err_count += int(valid.sum())
+    scores = {"eval_mask_iou": inter / union if union else float("nan")}
+    if depths is not None:
+        scores["eval_depth_log_l1"] = err_sum / err_count if err_count else float("nan")
+    return scores
 
 
 def _train(encoder_cfg: dict, p: dict) -> tuple[nn.Module, dict]:
@@ -172,9 +209,12 @@ def _train(encoder_cfg: dict, p: dict) -> tuple[nn.Module, dict]:
         raise ValueError(f"encoder_pretraining: num_samples={n_train} must be >= 1 and eval_samples={n_eval} >= 0")
     ds = SimScenes("train", num_samples=n_train + n_eval, seed=int(p["data_seed"]), image_size=tuple(p["image_size"]),
                    rig=p["rig"], progress=False)
-    images, masks = camera_mask_arrays(ds, range(n_train + n_eval))  # [S, C, H, W, 3], [S, C, H, W]
+    with_depth = p["task"] == "vehicle_masks_depth"
+    # [S, C, H, W, 3], [S, C, H, W], [S, C, H, W] or None
+    images, masks, depths = camera_mask_arrays(ds, range(n_train + n_eval), depth=with_depth)
     images = torch.from_numpy(images).flatten(0, 1)  # [S*C, H, W, 3] uint8: one camera image per row
     masks = torch.from_numpy(masks).flatten(0, 1)  # [S*C, H, W] bool
+    depths = torch.from_numpy(depths).flatten(0, 1) if with_depth else None  # [S*C, H, W] float32
     split = n_train * len(ds.cameras)
     render_s = time.perf_counter() - start
     log.info("encoder pretraining: rendered %d images (%d samples x %d cameras) in %.0f s; %.1f %% vehicle pixels",
@@ -182,7 +222,8 @@ def _train(encoder_cfg: dict, p: dict) -> tuple[nn.Module, dict]:
 
     torch.manual_seed(int(p["seed"]))
     encoder = instantiate(encoder_cfg).to(memory_format=torch.channels_last)
-    head = mask_head(encoder.out_channels, int(p["head_width"])).to(memory_format=torch.channels_last)
+    head = mask_head(encoder.out_channels, int(p["head_width"]), 2 if with_depth else 1).to(
+        memory_format=torch.channels_last)
     params = [*encoder.parameters(), *head.parameters()]
     opt = make_adamw(params, lr=float(p["lr"]), weight_decay=float(p["weight_decay"]))
     steps, batch = int(p["steps"]), int(p["batch_size"])
@@ -194,8 +235,10 @@ def _train(encoder_cfg: dict, p: dict) -> tuple[nn.Module, dict]:
     train_start = time.perf_counter()
     for step in range(steps):
         idx = torch.randint(split, (batch,), generator=order)
-        loss = F.binary_cross_entropy_with_logits(_logits(encoder, head, images[idx]), masks[idx].float(),
-                                                  pos_weight=pos_weight)
+        maps = _head_maps(encoder, head, images[idx])
+        loss = F.binary_cross_entropy_with_logits(maps[:, 0], masks[idx].float(), pos_weight=pos_weight)
+        if with_depth:
+            loss = loss + float(p["depth_weight"]) * depth_l1(maps[:, 1], depths[idx])
         if not torch.isfinite(loss):
             raise FloatingPointError(f"encoder pretraining: non-finite loss ({loss.item()}) at step {step}")
         opt.zero_grad(set_to_none=True)
@@ -208,14 +251,16 @@ def _train(encoder_cfg: dict, p: dict) -> tuple[nn.Module, dict]:
             log.info("encoder pretraining: step %d / %d, loss %.4f (mean of the last %d)", step + 1, steps,
                      float(np.mean(losses[-int(p["log_every"]):])), min(len(losses), int(p["log_every"])))
     train_s = time.perf_counter() - train_start
-    iou = mask_iou(encoder, head, images[split:], masks[split:], batch) if n_eval else float("nan")
+    scores = (held_out_scores(encoder, head, images[split:], masks[split:], batch,
+                              depths[split:] if with_depth else None)
+              if n_eval else {"eval_mask_iou": float("nan")})
     summary = {
         "seconds_render": round(render_s, 1),
         "seconds_train": round(train_s, 1),
         "seconds_total": round(time.perf_counter() - start, 1),
         "threads": torch.get_num_threads(),
         "final_loss": float(np.mean(losses[-int(p["log_every"]):])),
-        "eval_mask_iou": iou,
+        **scores,
         "eval_images": len(images) - split,
     }
     return encoder, summary

@@ -3,7 +3,8 @@
 The renderer's id buffer says which object each pixel shows (Rendering.ids, object index + 1,
 0 for ground and sky); a pixel is a vehicle pixel when its object is a vehicle. The masks are
 exact, include every vehicle whatever its visibility token, and are what the image shows
-(occlusion included). Used to pretrain the image encoder (src/pretrain_encoder.py).
+(occlusion included). Used, with the depth of each pixel for the vehicle_masks_depth task, to
+pretrain the image encoder (src/pretrain_encoder.py).
 """
 
 from __future__ import annotations
@@ -21,11 +22,15 @@ def vehicle_masks(scene: Scene, rendering: Rendering) -> np.ndarray:
     return is_vehicle[rendering.ids]
 
 
-def camera_mask_arrays(dataset: SimScenes, indices) -> tuple[np.ndarray, np.ndarray]:
-    """Images [S, C, H, W, 3] uint8 and vehicle masks [S, C, H, W] bool of some samples of a split."""
-    images, masks = [], []
+def camera_mask_arrays(dataset: SimScenes, indices, depth: bool = False):
+    """Images [S, C, H, W, 3] uint8, vehicle masks [S, C, H, W] bool and, with `depth`, the depth of
+    each pixel [S, C, H, W] float32 (m, camera z; inf = sky; Rendering.depth), else None, of some
+    samples of a split."""
+    images, masks, depths = [], [], []
     for i in indices:
         d = dataset.render_details(int(i))
         images.append(d["images"])
         masks.append(vehicle_masks(d["scene"], d["rendering"]))
-    return np.stack(images), np.stack(masks)
+        if depth:
+            depths.append(d["rendering"].depth)
+    return np.stack(images), np.stack(masks), np.stack(depths) if depth else None

@@ -8,6 +8,10 @@ cv2.fillConvexPoly into ONE face-index buffer with the painter's algorithm: the 
 from the camera to each object's footprint), the parts of an object bottom to top. Colours,
 object ids and visibility are then read from that buffer with array lookups.
 
+Depth: every drawn quad is planar, so the depth of a pixel is where its ray meets the plane of the
+quad the buffer names, clipped to the depths of its corners (no z-buffer; used only as a pretraining
+target of the encoder).
+
 Visibility: an object's visible pixels are counted in the id buffer; its unoccluded pixels by
 drawing it alone into a scratch buffer within its bounding rectangle. Both are summed over the
 cameras, as the nuScenes annotation counts visibility over all 6 images.
@@ -33,6 +37,7 @@ MAX_COORD = 2.0**30  # fixed-point pixel coordinates stay well inside int32
 class Rendering:
     images: np.ndarray  # [C, H, W, 3] uint8 RGB
     ids: np.ndarray  # [C, H, W] int32: object index + 1; 0 = ground or sky
+    depth: np.ndarray  # [C, H, W] float32: camera-space depth z (m) of the surface each pixel shows; inf = sky
     visible_pixels: np.ndarray  # [N] pixels of each object in the images, over all cameras
     unoccluded_pixels: np.ndarray  # [N] pixels it would cover if nothing hid it (vehicles, or all if asked)
 
@@ -132,6 +137,28 @@ def _row_geometry(k: np.ndarray, cam_to_ego: np.ndarray, h: int):
     return elevation, ground
 
 
+def _surface_depth(buffer: np.ndarray, k: np.ndarray, rot: np.ndarray, origin: np.ndarray,
+                   plane_normals: np.ndarray, plane_offsets: np.ndarray, z_range: np.ndarray) -> np.ndarray:
+    """Depth z [H, W] of each pixel's surface, from the face-index buffer and the planes of what it
+    indexes (ego frame, n . x = d; index 0 = sky, a zero normal): inf where nothing is drawn.
+
+    z_range [Q, 2]: the least and greatest depth of each indexed quad's corners. A point of a convex
+    quad lies between them, so the ray's depth is clipped to them: a pixel that the rasteriser gives
+    to a face seen edge-on has a centre ray that meets the face's plane far away or behind the camera.
+    """
+    h, w = buffer.shape
+    v, u = np.mgrid[0:h, 0:w]
+    rays = np.stack([u, v, np.ones_like(u)], axis=-1) @ np.linalg.inv(k).T  # [H, W, 3], camera space, z = 1
+    normals_cam = plane_normals @ rot  # [Q, 3]: each normal in camera space
+    offsets_cam = plane_offsets - plane_normals @ origin  # [Q]: the planes seen from the camera centre
+    den = (normals_cam[buffer] * rays).sum(axis=-1)
+    lo, hi = z_range[buffer, 0], z_range[buffer, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = offsets_cam[buffer] / den
+    z = np.clip(np.where(np.isnan(z) | (z < 0), hi, z), lo, hi)
+    return np.where(buffer > 0, z, np.inf).astype(np.float32)
+
+
 def render(
     scene: Scene | CompiledScene,
     intrinsics: np.ndarray,
@@ -167,10 +194,14 @@ def render(
     # Face index -> object id + 1 (0 for sky and ground).
     object_lut = np.concatenate([np.zeros(1 + g, dtype=np.int32), compiled.face_object.astype(np.int32) + 1])
     face_centres = compiled.face_quads.mean(axis=1) if len(compiled.face_quads) else np.zeros((0, 3))
+    # The plane of every buffer index (0 sky, ground quads at z = 0, faces), for the depth.
+    plane_normals = np.concatenate([np.zeros((1, 3)), np.tile([0.0, 0.0, 1.0], (g, 1)), compiled.face_normals])
+    plane_offsets = np.concatenate([np.zeros(1 + g), (compiled.face_normals * face_centres).sum(axis=1)])
 
     num_cams = len(intrinsics)
     images = np.empty((num_cams, h, w, 3), dtype=np.uint8)
     ids = np.empty((num_cams, h, w), dtype=np.int32)
+    depth = np.empty((num_cams, h, w), dtype=np.float32)
     visible = np.zeros(n_obj, dtype=np.int64)
     unoccluded = np.zeros(n_obj, dtype=np.int64)
     scratch = np.zeros((h, w), dtype=np.uint8)
@@ -180,7 +211,13 @@ def render(
         planes = _planes(k, h, w)
         buffer = np.zeros((h, w), dtype=np.int32)  # 0 sky, 1..g ground quads, g+1+f face f
 
-        kept, polys = _project_quads((compiled.ground_quads - origin) @ rot, k, planes)
+        ground_cam = (compiled.ground_quads - origin) @ rot
+        faces_cam = (compiled.face_quads - origin) @ rot  # for the depth only: projected as before, culled
+        # Corner depths of every buffer index (0 = sky: inf), at least the near plane where a quad is clipped.
+        corner_z = np.concatenate([ground_cam[..., 2], faces_cam[..., 2]]).reshape(-1, 4)
+        z_range = np.concatenate([[[np.inf, np.inf]], np.stack([corner_z.min(1), corner_z.max(1)], 1)])
+        z_range = np.maximum(z_range, NEAR)
+        kept, polys = _project_quads(ground_cam, k, planes)
         for i in kept:
             cv2.fillConvexPoly(buffer, polys[i], int(1 + i), shift=SHIFT)
 
@@ -201,6 +238,7 @@ def render(
                 per_object.setdefault(obj, []).append(poly)
 
         ids[c] = object_lut[buffer]
+        depth[c] = _surface_depth(buffer, k, rot, origin, plane_normals, plane_offsets, z_range)
         visible += np.bincount(ids[c].ravel(), minlength=n_obj + 1)[1:]
         for obj, obj_polys in per_object.items():
             pts = np.concatenate(obj_polys) >> SHIFT
@@ -213,7 +251,7 @@ def render(
 
         images[c] = _shade_image(buffer, g, ground_rgb, face_rgb, face_centres - origin, k, pose, h, w,
                                  horizon, sky_top, lighting, rng)
-    return Rendering(images=images, ids=ids, visible_pixels=visible, unoccluded_pixels=unoccluded)
+    return Rendering(images=images, ids=ids, depth=depth, visible_pixels=visible, unoccluded_pixels=unoccluded)
 
 
 def _shade_image(buffer, g, ground_rgb, face_rgb, face_offsets, k, pose, h, w, horizon, sky_top, lighting, rng):
