@@ -11,6 +11,7 @@ import yaml
 from helpers import REPO, run_cli, write_run
 from lara.analysis.findings import (
     Claim,
+    findings_markdown,
     judge_sweep,
     load_claims,
     parse_claim,
@@ -219,6 +220,32 @@ def test_a_row_whose_runs_differ_in_another_key_gets_no_test(tmp_path, sweeps):
     assert findings.verdicts[0].verdict == "undecided" and findings.verdicts[0].reason == reason
     (setting, comparison), = findings.differences  # fourier minus the reference rays
     assert setting == (("input_emb", "fourier"),) and comparison.reason == reason
+
+
+def test_rows_trained_with_other_thread_counts_or_encoder_files_carry_a_caveat(tmp_path, sweeps):
+    """Same config, another machine: the encoder file's bytes or the thread count differ, and with
+    them the result by about a point, which pairing by seed does not remove. The test is still
+    made; its verdict and its difference say so. Records that predate these keys say nothing."""
+    sweep_files(sweeps, "emb", "      input_emb: rays,fourier\n      seed: 0,1,2\n",
+                "findings:\n  - above: [rays, fourier]\n")
+    here = {"torch_threads": 2, "encoder_weights": {"sha256": "0412f93f" + "0" * 56}}
+    there = {"torch_threads": 1, "encoder_weights": {"sha256": "7c1a2b3d" + "0" * 56}}
+    for name, machine_of_fourier_seed_2 in (("same", here), ("mixed", there), ("unrecorded", {})):
+        root = tmp_path / name
+        for seed, (a, b) in enumerate([(35, 30), (25, 20.5), (45, 39.5)]):
+            write_run(root, ["input_emb=rays", f"seed={seed}"], a / 100, sweep_name="emb",
+                      extra=here if name != "unrecorded" else {})
+            write_run(root, ["input_emb=fourier", f"seed={seed}"], b / 100, sweep_name="emb",
+                      extra=machine_of_fourier_seed_2 if seed == 2 else here if name != "unrecorded" else {})
+    assert verdicts_of(tmp_path / "same", sweeps)["rays above fourier"].comparison.note == ""
+    assert verdicts_of(tmp_path / "unrecorded", sweeps)["rays above fourier"].comparison.note == ""
+    mixed = verdicts_of(tmp_path / "mixed", sweeps)["rays above fourier"]
+    assert mixed.verdict == "reproduced" and mixed.comparison.test.mean == pytest.approx(5.0)
+    assert mixed.comparison.note == ("the paired runs were trained with 2 thread counts (1, 2) and 2 encoder files "
+                                     "(0412f93f, 7c1a2b3d): a machine's offset is not paired out")
+    findings = judge_sweep(load_runs(tmp_path / "mixed"), "emb", sweeps, metric="best.val/iou")
+    text = findings_markdown(findings)
+    assert text.count("(caveat: the paired runs were trained with 2 thread counts") == 2  # difference and verdict
 
 
 def test_equivalence_within_a_margin(tmp_path, sweeps):

@@ -130,6 +130,8 @@ class SweepRows:
     settings: list[Setting]  # every setting with a run dir or a planned point, in table order
     values: dict[Setting, dict[str, float]]  # setting -> {seed: metric in %} of its counted runs
     problems: dict[Setting, str] = field(default_factory=dict)  # setting -> why its runs cannot be paired
+    # setting -> {seed: (thread count, sha256 of the encoder file or None)} of the runs that record them
+    trained_with: dict[Setting, dict[str, tuple[int, str | None]]] = field(default_factory=dict)
 
 
 def sweep_rows(runs: list[Run], keys: list[str], metric: str, include_capped: bool = False) -> SweepRows:
@@ -137,14 +139,42 @@ def sweep_rows(runs: list[Run], keys: list[str], metric: str, include_capped: bo
     members: dict[Setting, list[Run]] = {}
     for run in placed(runs):
         members.setdefault(setting_of(run, keys), []).append(run)
-    values, problems = {}, {}
+    values, problems, trained_with = {}, {}, {}
     for setting, group in members.items():
         ok = [r for r in group if r.status in counted]
         problem = _mixed_keys(ok, keys) or _repeated_seeds(ok)
         if problem:
             problems[setting] = f"row {setting_label(setting)}: {problem}"
         values[setting] = {seed_of(r): metric_percent(r, metric) for r in ok}
-    return SweepRows(keys, sorted(members, key=setting_sort_key), values, problems)
+        trained_with[setting] = {seed_of(r): how for r in ok if (how := _trained_with(r)) is not None}
+    return SweepRows(keys, sorted(members, key=setting_sort_key), values, problems, trained_with)
+
+
+def _trained_with(run: Run) -> tuple[int, str | None] | None:
+    """(threads, encoder file sha256) of a run; None for a record made before they were recorded."""
+    record = run.record
+    if record is None or record.torch_threads is None:
+        return None
+    return int(record.torch_threads), (record.encoder_weights or {}).get("sha256")
+
+
+def _mixed_training(rows: SweepRows, a: Setting, b: Setting, seeds: tuple[str, ...]) -> str:
+    """What the paired runs of rows a and b differ in besides their config: a thread count or an
+    encoder file (another machine's pretraining). Runs that differ only there are not bit-for-bit
+    re-runs of each other, and their difference carries the offset (measured: about a point,
+    docs/trainability.md), which pairing by seed does not remove."""
+    hows = [rows.trained_with.get(s, {}).get(seed) for s in (a, b) for seed in seeds]
+    hows = [h for h in hows if h is not None]
+    threads = sorted({h[0] for h in hows})
+    files = sorted({h[1][:8] if h[1] else "none" for h in hows})
+    parts = []
+    if len(threads) > 1:
+        parts.append(f"{len(threads)} thread counts ({', '.join(map(str, threads))})")
+    if len(files) > 1:
+        parts.append(f"{len(files)} encoder files ({', '.join(files)})")
+    if not parts:
+        return ""
+    return f"the paired runs were trained with {' and '.join(parts)}: a machine's offset is not paired out"
 
 
 def _mixed_keys(runs: list[Run], keys: list[str]) -> str:
@@ -187,6 +217,7 @@ class Comparison:
     seeds: tuple[str, ...] = ()
     test: PairedTest | None = None
     reason: str = ""
+    note: str = ""  # a caveat of the test: its runs were trained with other thread counts or encoder files
 
 
 def compare(rows: SweepRows, a: Setting, b: Setting) -> Comparison:
@@ -204,7 +235,8 @@ def compare(rows: SweepRows, a: Setting, b: Setting) -> Comparison:
         which = f" (seed {seeds[0]})" if seeds else ""
         return Comparison(seeds, reason=f"{len(seeds)} paired seed{'' if len(seeds) == 1 else 's'}{which}: "
                                         "a test needs 2")
-    return Comparison(seeds, paired_t([rows.values[a][s] - rows.values[b][s] for s in seeds]))
+    return Comparison(seeds, paired_t([rows.values[a][s] - rows.values[b][s] for s in seeds]),
+                      note=_mixed_training(rows, a, b, seeds))
 
 
 @dataclass(frozen=True)
@@ -376,6 +408,8 @@ def verdict_table(verdicts: list[tuple[str, Verdict]]) -> list[str]:
         if v.comparison.test and v.ci_level != 1 - ALPHA:  # the equivalence tests' 90 % interval
             ci += f" ({100 * v.ci_level:g} %)"
         verdict = f"{v.verdict}: {v.reason}" if v.reason else v.verdict
+        if v.comparison.note:
+            verdict += f" (caveat: {v.comparison.note})"
         lines.append((f"| {name} " if sweep else "")
                      + f"| {v.label} | {v.paper} | {ci} | {len(v.comparison.seeds)} | {_p(v.p)} | {_p(v.p_holm)} "
                      f"| {verdict} |")
@@ -401,6 +435,8 @@ def findings_markdown(findings: SweepFindings) -> str:
         for setting, comparison in findings.differences:
             gap = paper_gap(key, setting[0][1], findings.reference[0][1]) if key else None
             cell = _difference(comparison, 0.95) if comparison.test else f"— ({comparison.reason})"
+            if comparison.note:
+                cell += f" (caveat: {comparison.note})"
             lines.append(f"| {setting_label(setting)} | {cell} | {len(comparison.seeds)} "
                          f"| {_p(comparison.test.p if comparison.test else None)} "
                          f"| {'—' if gap is None else f'{gap:+.1f}'} |")
