@@ -26,7 +26,10 @@ name: lara                 # run name (W&B run name, summary table title)
 sweep_name: null           # set by sweep files: W&B group and multirun folder
 seed: 0
 max_minutes: null          # optional wall-clock cap on training: stops cleanly, validates, tests; status capped
-run_test: true             # evaluate the best checkpoint on the test split after fit
+run_test: true             # evaluate a checkpoint on the test split after fit
+test_checkpoint: best      # best (by val IoU) | last (the end state; with weight averaging, the averaged weights):
+                           # the checkpoint the test scores; with data.num_test larger than 200, the end state on
+                           # a larger held-out set (report.py --metric test.test/iou compares runs by it)
 ckpt_path: null            # resume training from this Lightning checkpoint
 resume_finished: true      # in a sweep, skip a point whose output dir already has status ok and the same config
 reuse_runs_from: []        # in a sweep, dirs (multirun/<sweep>, docs/results/runs/<sweep>) where a point with no run of

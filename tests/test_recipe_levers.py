@@ -70,3 +70,49 @@ def test_hold_cosine_needs_its_share_and_the_levers_are_off_by_default():
     assert config_problems(compose(["scheduler.name=hold_cosine", "scheduler.hold_fraction=0.6"])) == []
     cfg = compose([])
     assert (cfg.decoder.output_prior, cfg.optim.encoder_lr_scale, cfg.scheduler.hold_fraction) == (None, None, None)
+
+
+def test_the_test_scores_the_end_states_averaged_weights_with_ema_and_test_checkpoint_last(tmp_path, monkeypatch):
+    """Weight averaging (Lightning's EMAWeightAveraging, one command-line addition) and
+    test_checkpoint=last: the test split scores last.ckpt, on as many samples as data.num_test says,
+    and the record names the file it scored. Checkpoints written during fit hold the averaged
+    weights beside the raw ones (current_model_state); at the end of fit Lightning copies the
+    averaged weights into the model, so last.ckpt holds them in both places."""
+    import json
+
+    import lightning as L
+
+    from helpers import hydra_job
+    from lara.training.run import train
+
+    seen = {}
+    real_test = L.Trainer.test
+
+    def spy(trainer, model, *args, ckpt_path=None, **kwargs):
+        out = real_test(trainer, model, *args, ckpt_path=ckpt_path, **kwargs)
+        seen.update(ckpt_path=ckpt_path, weights={k: v.clone() for k, v in model.state_dict().items()},
+                    samples=len(trainer.datamodule.dataset("test")))
+        return out
+
+    monkeypatch.setattr(L.Trainer, "test", spy)
+    overrides = ["experiment=tiny", "trainer.max_steps=8", "trainer.max_epochs=2", "data.num_test=6",
+                 "test_checkpoint=last", "+callbacks.extra.ema._target_=lightning.pytorch.callbacks.EMAWeightAveraging",
+                 "+callbacks.extra.ema.decay=0.5"]
+    with hydra_job(overrides, tmp_path / "run") as cfg:
+        train(cfg)
+    saved = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert saved["status"] == "ok" and saved["global_step"] == 8
+    assert seen["ckpt_path"] == saved["checkpoint_tested"] == saved["checkpoint_last"] and seen["samples"] == 6
+    last = torch.load(saved["checkpoint_last"], weights_only=True)
+    assert all(torch.equal(seen["weights"][k], v) for k, v in last["state_dict"].items())  # the file's weights
+    best = torch.load(saved["checkpoint_best"], weights_only=True)  # written during fit: averaged and raw differ
+    assert any(not torch.equal(best["current_model_state"][k], v)
+               for k, v in best["state_dict"].items() if v.is_floating_point())
+
+
+def test_test_checkpoint_is_best_or_last():
+    from helpers import compose
+    from lara.config_checks import config_problems
+
+    assert config_problems(compose(["experiment=tiny", "test_checkpoint=final"])) == [
+        "test_checkpoint='final': must be one of best, last"]

@@ -77,6 +77,7 @@ def test_cli_train_writes_metrics_checkpoints_and_resumes(tmp_path):
     # Every checkpoint train writes opens with weights_only=True (no allow-list needed).
     assert torch.load(last, weights_only=True)["global_step"] == 4
     assert isinstance(torch.load(record["checkpoint_best"], weights_only=True)["lara_config"], dict)
+    assert record["checkpoint_tested"] == record["checkpoint_best"]  # test_checkpoint: best, the default
     # resume from last.ckpt for 2 more steps: global step continues from 4
     run_cli(["experiment=tiny", "logger=none", f"ckpt_path={last}", "trainer.max_steps=6", "trainer.max_epochs=3", "hydra.run.dir=resumed"], tmp_path)
     resumed = json.loads((tmp_path / "resumed" / "metrics.json").read_text())

@@ -63,6 +63,7 @@ IMPLICIT_VALUES = {
     "trainer._target_": "lightning.Trainer",
     **{f"callbacks.{name}._target_": target for name, target in LOGGING_CALLBACKS.items()},
     "callbacks.learning_rate.logging_interval": "step",
+    "test_checkpoint": "best",
 }
 # A key's old name -> its name now. A record made before the rename holds the old name.
 RENAMED_KEYS = {"callbacks.image_every_n_val": "callbacks.bev_examples.every_n_val"}
@@ -267,6 +268,7 @@ class RunRecord:
     fit_time_s: float | None = None
     checkpoint_best: str | None = None
     checkpoint_last: str | None = None
+    checkpoint_tested: str | None = None  # the checkpoint `test` scored (test_checkpoint: best or last)
     stopped_by: str | None = None  # "max_minutes" when the wall-clock cap ended training (status capped)
     previous_run: str | None = None  # where this dir's previous run was set aside (existing_run=rerun)
     continued_from: dict | None = None  # {"checkpoint", "step", "earlier_wall_time_s"}: this run continued an earlier one

@@ -1,4 +1,4 @@
-"""One training run: build, fit, validate the end state, test the best checkpoint."""
+"""One training run: build, fit, validate the end state, test the best (or the last) checkpoint."""
 
 from __future__ import annotations
 
@@ -84,10 +84,11 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm:
     record.checkpoint_best = checkpoint.best_model_path or None
     record.checkpoint_last = str(last_path) if last_path.is_file() else None
     if cfg.run_test and not trainer.fast_dev_run:
-        best = checkpoint.best_model_path or None
-        trainer.test(module, datamodule=dm, ckpt_path=best, verbose=False, weights_only=True)
+        tested = record.checkpoint_last if cfg.test_checkpoint == "last" else record.checkpoint_best
+        trainer.test(module, datamodule=dm, ckpt_path=tested, verbose=False, weights_only=True)
         _stop_if_signalled(trainer, last_path)
         record.test = clean_metrics(module.last_test)
+        record.checkpoint_tested = tested
 
 
 def _stop_if_signalled(trainer: L.Trainer, last_path: Path) -> None:
