@@ -72,12 +72,14 @@ def test_hold_cosine_needs_its_share_and_the_levers_are_off_by_default():
     assert (cfg.decoder.output_prior, cfg.optim.encoder_lr_scale, cfg.scheduler.hold_fraction) == (None, None, None)
 
 
-def test_the_test_scores_the_end_states_averaged_weights_with_ema_and_test_checkpoint_last(tmp_path, monkeypatch):
-    """Weight averaging (Lightning's EMAWeightAveraging, one command-line addition) and
-    test_checkpoint=last: the test split scores last.ckpt, on as many samples as data.num_test says,
-    and the record names the file it scored. Checkpoints written during fit hold the averaged
-    weights beside the raw ones (current_model_state); at the end of fit Lightning copies the
-    averaged weights into the model, so last.ckpt holds them in both places."""
+@pytest.mark.parametrize("which", ["best", "last"])
+def test_the_test_scores_the_chosen_checkpoints_averaged_weights_with_ema(which, tmp_path, monkeypatch):
+    """Weight averaging (Lightning's EMAWeightAveraging, one command-line addition): the test split
+    scores the `state_dict` of the checkpoint test_checkpoint names, which holds the averaged
+    weights, on as many samples as data.num_test says, and the record names the file. Checkpoints
+    written during fit keep the raw weights beside them (current_model_state), which Lightning's
+    test(ckpt_path=...) would have loaded instead. At the end of fit Lightning copies the averaged
+    weights into the model, so last.ckpt holds them in both places."""
     import json
 
     import lightning as L
@@ -88,23 +90,24 @@ def test_the_test_scores_the_end_states_averaged_weights_with_ema_and_test_check
     seen = {}
     real_test = L.Trainer.test
 
-    def spy(trainer, model, *args, ckpt_path=None, **kwargs):
-        out = real_test(trainer, model, *args, ckpt_path=ckpt_path, **kwargs)
-        seen.update(ckpt_path=ckpt_path, weights={k: v.clone() for k, v in model.state_dict().items()},
+    def spy(trainer, model, *args, **kwargs):
+        out = real_test(trainer, model, *args, **kwargs)
+        seen.update(weights={k: v.clone() for k, v in model.state_dict().items()},
                     samples=len(trainer.datamodule.dataset("test")))
         return out
 
     monkeypatch.setattr(L.Trainer, "test", spy)
     overrides = ["experiment=tiny", "trainer.max_steps=8", "trainer.max_epochs=2", "data.num_test=6",
-                 "test_checkpoint=last", "+callbacks.extra.ema._target_=lightning.pytorch.callbacks.EMAWeightAveraging",
+                 f"test_checkpoint={which}",
+                 "+callbacks.extra.ema._target_=lightning.pytorch.callbacks.EMAWeightAveraging",
                  "+callbacks.extra.ema.decay=0.5"]
     with hydra_job(overrides, tmp_path / "run") as cfg:
         train(cfg)
     saved = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert saved["status"] == "ok" and saved["global_step"] == 8
-    assert seen["ckpt_path"] == saved["checkpoint_tested"] == saved["checkpoint_last"] and seen["samples"] == 6
-    last = torch.load(saved["checkpoint_last"], weights_only=True)
-    assert all(torch.equal(seen["weights"][k], v) for k, v in last["state_dict"].items())  # the file's weights
+    assert saved["checkpoint_tested"] == saved[f"checkpoint_{which}"] and seen["samples"] == 6
+    tested = torch.load(saved["checkpoint_tested"], weights_only=True)
+    assert all(torch.equal(seen["weights"][k], v) for k, v in tested["state_dict"].items())  # the averaged weights
     best = torch.load(saved["checkpoint_best"], weights_only=True)  # written during fit: averaged and raw differ
     assert any(not torch.equal(best["current_model_state"][k], v)
                for k, v in best["state_dict"].items() if v.is_floating_point())

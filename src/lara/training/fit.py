@@ -85,7 +85,12 @@ def fit(cfg: DictConfig, output_dir: Path, choices: dict, record: RunRecord, dm:
     record.checkpoint_last = str(last_path) if last_path.is_file() else None
     if cfg.run_test and not trainer.fast_dev_run:
         tested = record.checkpoint_last if cfg.test_checkpoint == "last" else record.checkpoint_best
-        trainer.test(module, datamodule=dm, ckpt_path=tested, verbose=False, weights_only=True)
+        if tested:
+            # The file's state_dict, loaded here rather than by test(ckpt_path=...): there a weight-averaging
+            # callback would load the raw weights it keeps beside the averaged ones (current_model_state),
+            # and an EMA run would test weights other than those it validated and saved.
+            module.load_state_dict(torch.load(tested, map_location="cpu", weights_only=True)["state_dict"])
+        trainer.test(module, datamodule=dm, verbose=False)
         _stop_if_signalled(trainer, last_path)
         record.test = clean_metrics(module.last_test)
         record.checkpoint_tested = tested
