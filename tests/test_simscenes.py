@@ -206,7 +206,7 @@ def test_the_depth_of_each_pixel_is_where_its_ray_first_meets_the_scene():
     import cv2
 
     ds = make(n=1)
-    d = ds.render_details(0)
+    d = ds.render_details(0, depth=True)
     depth, ids = d["rendering"].depth, d["rendering"].ids
     assert depth.shape == ids.shape and depth.dtype == np.float32
     agree = inner_agree = total = inner_total = 0

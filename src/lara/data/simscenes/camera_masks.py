@@ -28,7 +28,7 @@ def camera_mask_arrays(dataset: SimScenes, indices, depth: bool = False):
     samples of a split."""
     images, masks, depths = [], [], []
     for i in indices:
-        d = dataset.render_details(int(i))
+        d = dataset.render_details(int(i), depth=depth)
         images.append(d["images"])
         masks.append(vehicle_masks(d["scene"], d["rendering"]))
         if depth:

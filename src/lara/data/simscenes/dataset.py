@@ -178,25 +178,27 @@ class SimScenes(Dataset):
     def world(self, index: int, rng: np.random.Generator | None = None) -> World:
         return generate_world(self.rng(index) if rng is None else rng, self.scene_options)
 
-    def render_world(self, world_scene, rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray, Rendering]:
+    def render_world(self, world_scene, rng: np.random.Generator | None,
+                     depth: bool = False) -> tuple[np.ndarray, np.ndarray, Rendering]:
         """Calibrate the rig for this sample (jitter) and render a scene (ego frame)."""
         intrinsics, cam_to_ego = rig_cameras(self.specs, self.image_size, rng, self.jitter if rng is not None else None)
-        return intrinsics, cam_to_ego, render(world_scene, intrinsics, cam_to_ego, self.image_size, rng)
+        return intrinsics, cam_to_ego, render(world_scene, intrinsics, cam_to_ego, self.image_size, rng, depth=depth)
 
-    def render_details(self, index: int) -> dict:
+    def render_details(self, index: int, depth: bool = False) -> dict:
         """Everything about one sample, numpy: scene, rendering (with id buffers), labels."""
         if not 0 <= index < self.num_samples:
             raise IndexError(f"index {index} out of range for {self.split} split of {self.num_samples}")
         rng = self.rng(index)
         world = self.world(index, rng)
-        return self.render_scene(world.scene, rng, self.token(index))
+        return self.render_scene(world.scene, rng, self.token(index), depth=depth)
 
-    def render_scene(self, scene, rng: np.random.Generator | None = None, token: str = "scene") -> dict:
+    def render_scene(self, scene, rng: np.random.Generator | None = None, token: str = "scene",
+                     depth: bool = False) -> dict:
         """Render and label any scene (ego frame), e.g. a hand-made one, with this dataset's rig.
 
         rng=None: nominal calibration (no jitter) and noise-free images.
         """
-        intrinsics, cam_to_ego, rendering = self.render_world(scene, rng)
+        intrinsics, cam_to_ego, rendering = self.render_world(scene, rng, depth)
         tokens = visibility_tokens(rendering)
         vehicle, drivable, visibility = scene_labels(scene, tokens, self.grid, self.min_visibility, self.box_raster)
         return {

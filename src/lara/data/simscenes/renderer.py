@@ -37,9 +37,10 @@ MAX_COORD = 2.0**30  # fixed-point pixel coordinates stay well inside int32
 class Rendering:
     images: np.ndarray  # [C, H, W, 3] uint8 RGB
     ids: np.ndarray  # [C, H, W] int32: object index + 1; 0 = ground or sky
-    depth: np.ndarray  # [C, H, W] float32: camera-space depth z (m) of the surface each pixel shows; inf = sky
     visible_pixels: np.ndarray  # [N] pixels of each object in the images, over all cameras
     unoccluded_pixels: np.ndarray  # [N] pixels it would cover if nothing hid it (vehicles, or all if asked)
+    depth: np.ndarray | None = None  # [C, H, W] float32 camera-space depth z (m) of each pixel's surface, inf = sky
+                                     # (render(..., depth=True) only: a pretraining target, not BEV data)
 
 
 def _planes(k: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -159,6 +160,14 @@ def _surface_depth(buffer: np.ndarray, k: np.ndarray, rot: np.ndarray, origin: n
     return np.where(buffer > 0, z, np.inf).astype(np.float32)
 
 
+def _corner_depth_range(compiled: CompiledScene, rot: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """[Q, 2] least and greatest corner depth of every buffer index (0 = sky: inf), at least the near plane."""
+    corners = np.concatenate([compiled.ground_quads, compiled.face_quads]) - origin  # [Q - 1, 4, 3], ego frame
+    corner_z = corners @ rot[:, 2]  # camera z of each corner
+    z_range = np.concatenate([[[np.inf, np.inf]], np.stack([corner_z.min(1), corner_z.max(1)], 1)])
+    return np.maximum(z_range, NEAR)
+
+
 def render(
     scene: Scene | CompiledScene,
     intrinsics: np.ndarray,
@@ -167,11 +176,13 @@ def render(
     rng: np.random.Generator | None = None,
     lighting=None,
     count_all: bool = False,
+    depth: bool = False,
 ) -> Rendering:
     """Render a scene (ego frame) into C cameras: intrinsics [C, 3, 3], cam_to_ego [C, 4, 4].
 
     `rng` drives the ground grain and sensor noise; None renders noise-free images.
     Unoccluded pixels are counted for vehicles, or for every object with `count_all`.
+    `depth`: also each pixel's depth (Rendering.depth).
     """
     if isinstance(scene, Scene):
         lighting = scene.lighting
@@ -201,7 +212,7 @@ def render(
     num_cams = len(intrinsics)
     images = np.empty((num_cams, h, w, 3), dtype=np.uint8)
     ids = np.empty((num_cams, h, w), dtype=np.int32)
-    depth = np.empty((num_cams, h, w), dtype=np.float32)
+    depths = np.empty((num_cams, h, w), dtype=np.float32) if depth else None
     visible = np.zeros(n_obj, dtype=np.int64)
     unoccluded = np.zeros(n_obj, dtype=np.int64)
     scratch = np.zeros((h, w), dtype=np.uint8)
@@ -211,13 +222,7 @@ def render(
         planes = _planes(k, h, w)
         buffer = np.zeros((h, w), dtype=np.int32)  # 0 sky, 1..g ground quads, g+1+f face f
 
-        ground_cam = (compiled.ground_quads - origin) @ rot
-        faces_cam = (compiled.face_quads - origin) @ rot  # for the depth only: projected as before, culled
-        # Corner depths of every buffer index (0 = sky: inf), at least the near plane where a quad is clipped.
-        corner_z = np.concatenate([ground_cam[..., 2], faces_cam[..., 2]]).reshape(-1, 4)
-        z_range = np.concatenate([[[np.inf, np.inf]], np.stack([corner_z.min(1), corner_z.max(1)], 1)])
-        z_range = np.maximum(z_range, NEAR)
-        kept, polys = _project_quads(ground_cam, k, planes)
+        kept, polys = _project_quads((compiled.ground_quads - origin) @ rot, k, planes)
         for i in kept:
             cv2.fillConvexPoly(buffer, polys[i], int(1 + i), shift=SHIFT)
 
@@ -238,7 +243,9 @@ def render(
                 per_object.setdefault(obj, []).append(poly)
 
         ids[c] = object_lut[buffer]
-        depth[c] = _surface_depth(buffer, k, rot, origin, plane_normals, plane_offsets, z_range)
+        if depth:
+            depths[c] = _surface_depth(buffer, k, rot, origin, plane_normals, plane_offsets,
+                                       _corner_depth_range(compiled, rot, origin))
         visible += np.bincount(ids[c].ravel(), minlength=n_obj + 1)[1:]
         for obj, obj_polys in per_object.items():
             pts = np.concatenate(obj_polys) >> SHIFT
@@ -251,7 +258,7 @@ def render(
 
         images[c] = _shade_image(buffer, g, ground_rgb, face_rgb, face_centres - origin, k, pose, h, w,
                                  horizon, sky_top, lighting, rng)
-    return Rendering(images=images, ids=ids, depth=depth, visible_pixels=visible, unoccluded_pixels=unoccluded)
+    return Rendering(images=images, ids=ids, depth=depths, visible_pixels=visible, unoccluded_pixels=unoccluded)
 
 
 def _shade_image(buffer, g, ground_rgb, face_rgb, face_offsets, k, pose, h, w, horizon, sky_top, lighting, rng):
