@@ -46,11 +46,9 @@ def test_every_precision_gives_a_rate_for_every_model_on_the_cpu_path(model, cap
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "torch 2.14 inductor on the CPU: the ImageEncoder's backward fails a stride assertion ('expected size "
-    "48==48, stride 1==21 at dim=1'); its forward compiles, and so do timm's backbone and upsample_stride16 alone. "
-    "When this passes, compile works: remove the xfail"))
 def test_compile_gives_a_rate_on_the_cpu_path(capsys):
+    """torch.compile of the whole train step, backward included; tiny's fused encoder repeats the last
+    row and column of its stride-16 map (image_encoder.upsample_stride16), as the paper's 224 x 480 does."""
     assert _bench().main(["--device", "cpu", "--experiment", "tiny", "--batches", "1", "--steps", "1",
                           "--modes", "compile", "--precisions", "fp32"]) == 0
     assert [(p, m) for p, m, *_ in _rows(capsys.readouterr().out)] == [("fp32", "compile")]

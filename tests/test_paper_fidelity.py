@@ -330,6 +330,25 @@ def test_stride16_cell_k_lands_on_stride8_cell_2k():
     assert torch.equal(upsample_stride16(x16, (7, 15)), upsample_stride16(x16, (7, 15), "stretch"))
 
 
+def test_the_stride16_maps_last_row_and_column_are_replicated_as_replicate_padding_would():
+    """At 224 x 480 (a 28 x 60 map over 14 x 30 cells) the resize repeats its last row and column: the
+    values and the gradient of F.pad(mode="replicate"), in either memory layout."""
+    import torch.nn.functional as F
+
+    from lara.model.image_encoder import upsample_stride16
+
+    for layout in (torch.contiguous_format, torch.channels_last):
+        x16 = torch.randn(2, 5, 14, 30).contiguous(memory_format=layout).requires_grad_()
+        up = upsample_stride16(x16, (28, 60))
+        inner = F.interpolate(x16, size=(27, 59), mode="bilinear", align_corners=True)
+        expected = F.pad(inner, (0, 1, 0, 1), mode="replicate")
+        assert torch.equal(up, expected)
+        weights = torch.randn_like(up)
+        (grad,) = torch.autograd.grad((up * weights).sum(), x16)
+        (expected_grad,) = torch.autograd.grad((expected * weights).sum(), x16)
+        torch.testing.assert_close(grad, expected_grad, rtol=1e-5, atol=1e-6)
+
+
 def test_the_official_codes_later_recipe_is_a_named_choice_over_the_paper_experiment():
     """The paper's AdamW 5e-4 constant, wd 1e-7 stays the default; optim_recipe=official_code gives the code's."""
     paper = compose(["experiment=paper_setting2_vis0", "data.dataroot=/x"])

@@ -150,8 +150,13 @@ def upsample_stride16(x16: torch.Tensor, size8, mode: str = "centres") -> torch.
     h16, w16 = x16.shape[-2:]
     up = F.interpolate(x16, size=(2 * h16 - 1, 2 * w16 - 1), mode="bilinear", align_corners=True)
     pad_h, pad_w = size8[0] - up.shape[-2], size8[1] - up.shape[-1]  # 0 or 1 each (ceil-mode strides)
-    if pad_h or pad_w:
-        up = F.pad(up, (0, pad_w, 0, pad_h), mode="replicate")
+    # The last row / column repeated, as F.pad(mode="replicate") would, but by concatenation: torch
+    # 2.14's inductor fails a stride assertion in replication_pad2d_backward on channels-last maps,
+    # which broke torch.compile of every fused encoder whose images pad (224 x 480 among them).
+    if pad_h:
+        up = torch.cat([up, up[..., -1:, :].expand(-1, -1, pad_h, -1)], dim=-2)
+    if pad_w:
+        up = torch.cat([up, up[..., :, -1:].expand(-1, -1, -1, pad_w)], dim=-1)
     return up
 
 
