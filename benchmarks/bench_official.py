@@ -16,12 +16,15 @@ Weights are random on both sides (the official EfficientNet is built with `from_
 is forward + loss + backward + optimiser step, each side with its own code's loss and optimiser
 (official: torch AdamW; ours: the fused AdamW of lara.training.module), batch 1 x 6 x 224 x 480.
 The two models' steps alternate (official, ours, official, ...) so that a change of the shared
-machine's speed falls on both; the medians and their ratio are printed.
+machine's speed falls on both; the medians and their ratio are printed. With --compile a third
+side joins the rotation: ours under torch.compile (training's `compile=true`), the same weights
+and inputs, compiled in a warm-up whose time is printed apart.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import statistics
 import sys
 import time
@@ -70,6 +73,7 @@ def main(argv=None) -> int:
     parser.add_argument("--official", type=Path, required=True, help="a checkout of github.com/valeoai/LaRa")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--steps", type=int, default=3, help="timed steps of each model (after one warm-up each)")
+    parser.add_argument("--compile", action="store_true", help="also time our step under torch.compile")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of our model, e.g. latents.N=128")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -101,12 +105,19 @@ def main(argv=None) -> int:
         "ours": step_fn(ours, make_adamw(ours.parameters(), lr=5e-4, weight_decay=1e-7),
                         lambda: ours(images, intrinsics, cam_to_ego)),
     }
+    if args.compile:
+        compiled = copy.deepcopy(ours)
+        compiled.compile()  # in place, as training compiles: the state dict keeps its keys
+        steps["ours, compiled"] = step_fn(compiled, make_adamw(compiled.parameters(), lr=5e-4, weight_decay=1e-7),
+                                          lambda: compiled(images, intrinsics, cam_to_ego))
     count = lambda m: sum(p.numel() for p in m.parameters()) / 1e6
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, batch 1 x 6 x {list(cfg.data.image_size)}, "
           f"grid {list(grid.shape)}; parameters: official {count(theirs):.2f} M, ours {count(ours):.2f} M")
     times = {name: [] for name in steps}
     for name, step in steps.items():
-        step()  # warm-up
+        start = time.perf_counter()
+        step()  # warm-up (compiles the compiled side's forward and backward)
+        print(f"{name}: warm-up step {time.perf_counter() - start:.1f} s", flush=True)
     for _ in range(args.steps):
         for name, step in steps.items():
             start = time.perf_counter()
@@ -116,6 +127,8 @@ def main(argv=None) -> int:
     for name, t in times.items():
         print(f"{name}: {median[name]:.3f} s per step (median of {len(t)}: {', '.join(f'{x:.2f}' for x in t)})")
     print(f"official / ours = {median['official'] / median['ours']:.2f}x")
+    if args.compile:
+        print(f"official / ours, compiled = {median['official'] / median['ours, compiled']:.2f}x")
     return 0
 
 

@@ -38,6 +38,8 @@ reuse_runs_from: []        # in a sweep, dirs (multirun/<sweep>, docs/results/ru
 existing_run: refuse       # a single run into a dir that holds a finished run: refuse | continue | rerun | overwrite
 fail_for_test: false       # tests: raise right after setup to exercise the failure path
 matmul_precision: high     # torch.set_float32_matmul_precision (TF32 on Ampere+ GPUs)
+compile: false             # torch.compile the model: on the 2-core CPU the paper-scale step is faster, the CPU demo's
+                           # is not (docs/performance.md); the first step compiles (minutes on a CPU)
 memory_limit_gib: auto     # refuse sizes whose attention scores for one step (estimated) exceed this many GiB:
                            # auto = this machine's memory (on a GPU, set the GPU's), null = no check
 

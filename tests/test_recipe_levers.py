@@ -119,3 +119,37 @@ def test_test_checkpoint_is_best_or_last():
 
     assert config_problems(compose(["experiment=tiny", "test_checkpoint=final"])) == [
         "test_checkpoint='final': must be one of best, last"]
+
+
+def test_compile_compiles_the_model_in_place_and_checkpoints_load_either_way():
+    """compile=true: the built model is compiled (nn.Module.compile) and its state dict has the eager
+    model's keys and values, so a checkpoint moves between the two; nothing is compiled until it runs."""
+    from helpers import compose
+    from lara.training.fit import build
+
+    eager = build(compose(["experiment=tiny"]), {})[1].model
+    compiled = build(compose(["experiment=tiny", "compile=true"]), {})[1].model
+    assert compiled._compiled_call_impl is not None and eager._compiled_call_impl is None
+    a, b = eager.state_dict(), compiled.state_dict()
+    assert list(a) == list(b) and all(torch.equal(a[k], b[k]) for k in a)  # same seed, same weights
+
+
+@pytest.mark.slow
+def test_a_compiled_run_trains_and_its_checkpoint_loads_into_an_eager_model(tmp_path):
+    """A few steps of experiment=tiny under compile=true, validation and test included (inductor on
+    the CPU: forward, backward and the eval-mode forward each compile); its last checkpoint loads,
+    strictly, into an eager model."""
+    import json
+
+    from helpers import compose, hydra_job
+    from lara.training.fit import build
+    from lara.training.run import train
+
+    overrides = ["experiment=tiny", "compile=true", "trainer.max_steps=4", "trainer.max_epochs=2"]
+    with hydra_job(overrides, tmp_path / "run") as cfg:
+        train(cfg)
+    saved = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert saved["status"] == "ok" and saved["global_step"] == 4 and saved["test"]["test/iou"] >= 0
+    state = torch.load(saved["checkpoint_last"], weights_only=True)["state_dict"]
+    eager = build(compose(["experiment=tiny"]), {})[1]
+    eager.load_state_dict(state)  # strict: the compiled run's keys are the eager model's

@@ -135,6 +135,7 @@ def config_problems(cfg: DictConfig) -> list[str]:
     p.integer("seed", 0, MAX_SEED, why=" (numpy / Lightning seeds are uint32)")
     p.number("max_minutes", 0, above=True, optional=True, why=" (null: no time limit)")
     p.boolean("run_test")
+    p.boolean("compile")
     p.choice("test_checkpoint", ("best", "last"))
     p.choice("matmul_precision", MATMUL_PRECISIONS)
     grid_shape = _check_grid(p)

@@ -64,6 +64,7 @@ IMPLICIT_VALUES = {
     **{f"callbacks.{name}._target_": target for name, target in LOGGING_CALLBACKS.items()},
     "callbacks.learning_rate.logging_interval": "step",
     "test_checkpoint": "best",
+    "compile": False,
 }
 # A key's old name -> its name now. A record made before the rename holds the old name.
 RENAMED_KEYS = {"callbacks.image_every_n_val": "callbacks.bev_examples.every_n_val"}

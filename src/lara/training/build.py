@@ -147,6 +147,10 @@ def build_module(cfg: DictConfig, dm: BevDataModule) -> BevSegmentationModule:
     model = build_model(
         cfg, num_cameras=dm.num_cameras, grid=dm.grid, num_outputs=len(dm.tasks), image_size=dm.image_size
     )
+    if cfg.get("compile"):  # configs saved before the key: eager
+        # torch.compile in place (nn.Module.compile): the state dict keeps its keys, so a checkpoint
+        # loads into an eager or a compiled model alike. The first step compiles.
+        model.compile()
     return BevSegmentationModule(
         model=model,
         tasks=dm.tasks,
