@@ -501,6 +501,22 @@ def test_the_residual_recipe_is_the_measured_command():
     assert compose(["trainability=pretrained_residual", "optim.lr=5e-4"]).optim.lr == 5e-4
 
 
+def test_the_depth_pretrained_recipe_is_the_measured_command():
+    """trainability=pretrained_depth_residual is the recipe with encoder_pretraining=vehicle_masks_depth, the
+    command docs/trainability.md measured, key for key; a pretraining chosen on the command line wins."""
+    from lara.records import flat_config
+
+    named = compose(["trainability=pretrained_depth_residual"])
+    spelled = compose(["trainability=pretrained_residual", "encoder_pretraining=vehicle_masks_depth"])
+    assert flat_config(OmegaConf.to_container(named)) == flat_config(OmegaConf.to_container(spelled))
+    pretraining = named.encoder_pretraining
+    assert (pretraining.task, pretraining.num_samples, pretraining.steps, pretraining.depth_weight) == (
+        "vehicle_masks_depth", 2000, 3000, 0.5)
+    assert (named.optim.lr, named.decoder.residual, named.latents.init_std, named.azimuth_bias.kappa) == (1e-3, True, 1.0, 0)
+    chosen = compose(["trainability=pretrained_depth_residual", "encoder_pretraining=vehicle_masks"])
+    assert (chosen.encoder_pretraining.task, chosen.encoder_pretraining.steps) == ("vehicle_masks", 1500)
+
+
 @pytest.mark.parametrize("input_emb", ["rays", "fourier"])
 def test_the_default_run_is_the_recipe_sweeps_point(input_emb):
     """`python src/train.py [input_emb=fourier]` is the recipe's Table 2 left point of seed 0 key for key,

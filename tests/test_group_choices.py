@@ -50,20 +50,37 @@ REFUSED = {
     ("tiny", "grid=setting1"): {"grid.x_min", "grid.x_max", "grid.y_min", "grid.y_max", "grid.resolution"},
     ("tiny", "grid=setting2"): {"grid.x_min", "grid.x_max", "grid.y_min", "grid.y_max", "grid.resolution"},
     # the geometry-free CPU recipe's AdamW 1e-3 against the nuScenes recipes' own learning rates (Lift-Splat's is 1e-3 too)
-    **{(e, "trainability=pretrained_residual"): {"optim.lr"}
+    **{(e, f"trainability={recipe}"): {"optim.lr"}
+       for recipe in ("pretrained_residual", "pretrained_depth_residual")
        for e in ("cvt_setting1_vis40", "cvt_setting2_vis40", "nuscenes_drivable",
                  "paper_setting1_vis40", "paper_setting2_vis0", "paper_setting2_vis40", "simple_bev_setting2_vis0")},
 }
 
 
-def _own_values(group: str, option: str) -> dict:
-    """What conf/<group>/<option>.yaml sets itself, read with plain YAML (not lara's reader)."""
+def _own_values(group: str, option: str, written_for: str | None = None) -> dict:
+    """What choosing conf/<group>/<option>.yaml over `written_for` (the option the experiment refines)
+    sets, read with plain YAML (not lara's reader): its own values, and those of the options of its
+    group it builds on (`defaults: [- pretrained_residual]`) where `written_for` holds other values."""
+    own = _file_values(group, option, inherited=False)
+    base = _file_values(group, written_for, inherited=True) if written_for else {}
+    inherited = {k: v for k, v in _file_values(group, option, inherited=True).items()
+                 if k not in own and (k not in base or base[k] != v)}
+    return {**inherited, **own}
+
+
+def _file_values(group: str, option: str, inherited: bool) -> dict:
     path = CONF / group / f"{option}.yaml"
+    if not path.exists():
+        return {}
     loaded = yaml.safe_load(path.read_text()) or {}
-    loaded.pop("defaults", None)
+    values = {}
+    for entry in loaded.pop("defaults", None) or []:
+        if (inherited and isinstance(entry, str) and entry != "_self_" and not entry.startswith("/")
+                and "@" not in entry):  # an entry with @ puts that option's values elsewhere
+            values.update(_file_values(group, entry, inherited=True))
     if "@package _global_" not in path.read_text().split("\n", 1)[0]:
         loaded = {group: loaded}
-    return flatten(loaded)
+    return {**values, **flatten(loaded)}
 
 
 def _select(container: dict, key: str):
@@ -79,8 +96,8 @@ def test_the_matrix_of_experiments_and_group_choices():
     combos, refused = 0, {}
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         for experiment in [None, *EXPERIMENTS]:
-            if experiment is not None:
-                alone = hydra_compose("train", [f"experiment={experiment}"], return_hydra_config=True).hydra.runtime.choices
+            alone = hydra_compose("train", [f"experiment={experiment}"] if experiment else [],
+                                  return_hydra_config=True).hydra.runtime.choices
             for group in GROUPS:
                 for path in sorted((CONF / group).glob("*.yaml")):
                     choice = f"{group}={path.stem}"
@@ -88,7 +105,7 @@ def test_the_matrix_of_experiments_and_group_choices():
                     cfg = hydra_compose("train", overrides, return_hydra_config=True)
                     combos += 1
                     raw = OmegaConf.to_container(cfg, resolve=False)
-                    lost = {k for k, v in _own_values(group, path.stem).items() if _select(raw, k) != v}
+                    lost = {k for k, v in _own_values(group, path.stem, alone[group]).items() if _select(raw, k) != v}
                     if experiment is not None and alone[group] == path.stem:
                         lost = set()  # the option the experiment was written for: its values refine it
                     lines = dropped_choices(cfg, list(cfg.hydra.overrides.task), dict(cfg.hydra.runtime.choices))

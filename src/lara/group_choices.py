@@ -161,15 +161,29 @@ def _train_yaml_values() -> dict:
 BUNDLES = ("experiment", "sweep")
 
 
+def chosen_values(group: str, option: str, written_for: str | None) -> dict:
+    """The values choosing `option` over `written_for` (the option without the command line) sets: its
+    own, and those it takes from the options of its group it builds on where they differ from what
+    `written_for` holds. So a recipe built on another one (trainability=pretrained_depth_residual on
+    pretrained_residual) keeps the learning rate it takes from it, while the base that every trainer
+    option builds on (trainer/default.yaml) stays the experiment's to refine."""
+    own = option_values(group, option)
+    base = option_values(group, written_for, inherited=True) if written_for else {}
+    inherited = {k: v for k, v in option_values(group, option, inherited=True).items()
+                 if k not in own and (k not in base or base[k] != v)}
+    return {**inherited, **own}
+
+
 def dropped_choices(cfg, overrides: list[str], choices: dict) -> list[str]:
     """One line per value a command-line group choice sets that the composed config does not hold."""
     groups, keys = _parsed(overrides, choices)
     final = _raw(cfg)
     lines = []
     for group, option in groups.items():
-        if option == choice_without_command_line(group, choices):
+        written_for = choice_without_command_line(group, choices)
+        if option == written_for:
             continue  # the option the experiment or sweep was written for: its values are the refinement
-        for key, value in option_values(group, option).items():
+        for key, value in chosen_values(group, option, written_for).items():
             if _given(key, keys) or final.get(key, value) == value:
                 continue
             by = _overwriters(key, group, choices)
