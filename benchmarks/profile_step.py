@@ -3,6 +3,7 @@
     python benchmarks/profile_step.py --threads 2                      # LaRa, paper config, batch 1
     python benchmarks/profile_step.py --threads 2 --experiment tiny     # a quick look
     python benchmarks/profile_step.py --threads 2 model=lift_splat --experiment lift_splat_setting2_vis0
+    python benchmarks/profile_step.py --threads 2 --compile --ops 15   # compiled: the step's top operators
 
 One process, random weights and inputs (the config composed from conf/ as training composes it).
 Printed: the GFLOP/s of a large fp32 matmul measured in the same run (before and after the steps); the FLOPs of one train step
@@ -10,6 +11,10 @@ Printed: the GFLOP/s of a large fp32 matmul measured in the same run (before and
 replayed alone, forward + backward) its seconds, share of the step, GFLOPs and the rate it
 reaches, and the optimiser step. The last line compares the step with its FLOPs at the matmul rate: a
 step within 2x of that bound spends its time computing, not waiting on memory or overheads.
+--ops N adds the N operators of one step that take the most time (torch.profiler, self time: the
+generated kernels of a compiled step show as one "CompiledFxGraph" row per graph). --compile times
+the step under torch.compile (as training's compile=true; the first steps compile, untimed) and,
+since replaying a module alone would run it eager, prints the operators instead of the module table.
 """
 
 from __future__ import annotations
@@ -88,6 +93,8 @@ def main(argv=None) -> int:
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--steps", type=int, default=2, help="timed steps (after one warm-up)")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--compile", action="store_true", help="the step under torch.compile (implies --ops 15)")
+    parser.add_argument("--ops", type=int, default=0, help="print the N operators with the most self time")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. latents.N=128")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -110,8 +117,14 @@ def main(argv=None) -> int:
 
     counter = FlopCounterMode(display=False, custom_mapping=FLOP_FORMULAS)
     with counter:
-        forward_backward()  # also the warm-up
+        forward_backward()  # also the warm-up (counted eager: compiling does not change the FLOPs)
     total_flops = counter.get_total_flops()
+    if args.compile:
+        model.compile()  # in place, as training's compile=true
+        start = time.perf_counter()
+        for _ in range(2):  # forward and backward compile on the first; the second settles
+            forward_backward()
+        print(f"torch.compile: the first two steps (compiling) {time.perf_counter() - start:.1f} s")
 
     steps, optim = [], []
     for _ in range(args.steps):
@@ -123,8 +136,13 @@ def main(argv=None) -> int:
         steps.append(end - start)
         optim.append(end - mid)
     step = statistics.median(steps)
-    print(f"train step: {step:.3f} s (median of {args.steps}); FLOPs {total_flops / 1e9:.1f} G "
-          f"({total_flops / 1e9 / step:.1f} GFLOP/s achieved)")
+    print(f"train step{' (compiled)' if args.compile else ''}: {step:.3f} s (median of {args.steps}); "
+          f"FLOPs {total_flops / 1e9:.1f} G ({total_flops / 1e9 / step:.1f} GFLOP/s achieved)")
+    if args.ops or args.compile:
+        print_top_operators(lambda: (forward_backward(), optimiser.step()), args.ops or 15)
+    if args.compile:
+        print_bound(step, total_flops, rate_before)
+        return 0
 
     # Each module's calls replayed alone (forward + backward with respect to its inputs and weights):
     # time and FLOPs per module, whose sum is close to the step's.
@@ -149,6 +167,21 @@ def main(argv=None) -> int:
     opt = statistics.median(optim)
     print(f"| optimiser (AdamW step) | {opt:.3f} | {100 * opt / step:.0f} % | | |")
     print(f"| rest (loss, glue) | {max(0.0, step - opt - sum(seconds.values())):.3f} | | | |")
+    print_bound(step, total_flops, rate_before)
+    return 0
+
+
+def print_top_operators(step, rows: int) -> None:
+    """One step under torch.profiler: the operators with the most self time."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        step()
+    print(f"one step's top {rows} operators by self time (torch.profiler):")
+    print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=rows, max_name_column_width=60))
+
+
+def print_bound(step: float, total_flops: float, rate_before: float) -> None:
     # Measured again at the end: on a shared machine the rate moves (80-177 GFLOP/s at 2 threads within
     # minutes here); the bound takes the higher, what the machine was seen to do.
     rate_after = matmul_gflops()
@@ -156,7 +189,6 @@ def main(argv=None) -> int:
     print(f"matmul 2048^3 fp32: {rate_before:.1f} GFLOP/s before the steps, {rate_after:.1f} after (the bound takes the higher)")
     bound = total_flops / 1e9 / rate
     print(f"step / (FLOPs at the matmul rate) = {step:.3f} / {bound:.3f} s = {step / bound:.2f}x")
-    return 0
 
 
 if __name__ == "__main__":

@@ -69,8 +69,9 @@ def test_the_step_profile_names_each_module_its_flops_and_the_matmul_bound(capsy
     spec = importlib.util.spec_from_file_location("profile_step", SCRIPT.parent / "profile_step.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    assert module.main(["--experiment", "tiny", "--threads", "1", "--steps", "1"]) == 0
+    assert module.main(["--experiment", "tiny", "--threads", "1", "--steps", "1", "--ops", "5"]) == 0
     out = capsys.readouterr().out
+    assert "one step's top 5 operators by self time" in out and "aten::" in out
     assert re.search(r"^matmul 2048\^3 fp32: [\d.]+ GFLOP/s before the steps, [\d.]+ after \(the bound takes the higher\)$", out, flags=re.M)
     for name in ("encoder", "encoder_block", "self_blocks", "decoder_block", "bev_cnn", "optimiser"):
         assert re.search(rf"^\| {name}\b", out, flags=re.M), name
@@ -92,3 +93,15 @@ def test_the_profile_counts_a_depthwise_convolutions_backward_as_its_forward_twi
         conv(x).sum().backward()
     forward = 2 * 64 * 32 * 32 * 9  # every output element: C_in / groups = 1 channel x 3 x 3
     assert counter.get_total_flops() == 3 * forward  # forward + grad_input + grad_weight
+
+
+@pytest.mark.slow
+def test_the_compiled_step_profile_names_its_operators_and_the_bound(capsys, monkeypatch):
+    monkeypatch.syspath_prepend(str(SCRIPT.parent))
+    spec = importlib.util.spec_from_file_location("profile_step", SCRIPT.parent / "profile_step.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main(["--experiment", "tiny", "--threads", "1", "--steps", "1", "--compile"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"^train step \(compiled\): [\d.]+ s", out, flags=re.M) and "CompiledFxGraph" in out
+    assert re.search(r"^step / \(FLOPs at the matmul rate\) = .* = [\d.]+x$", out, flags=re.M)

@@ -153,3 +153,37 @@ def test_a_compiled_run_trains_and_its_checkpoint_loads_into_an_eager_model(tmp_
     state = torch.load(saved["checkpoint_last"], weights_only=True)["state_dict"]
     eager = build(compose(["experiment=tiny"]), {})[1]
     eager.load_state_dict(state)  # strict: the compiled run's keys are the eager model's
+
+
+@pytest.mark.slow
+def test_a_compiled_models_gradients_are_the_eager_ones_up_to_float_order():
+    """compile=true changes the order of float sums, not the maths: on experiment=tiny (its encoder's
+    padding path included) the compiled logits and gradients are the eager model's to within a
+    relative 1e-3 (measured at the paper's scale: 6e-5 and 8e-4, about what 1 thread instead of 2 gives,
+    4e-5 and 5e-4)."""
+    import copy
+
+    import torch.nn.functional as F
+
+    from helpers import compose
+    from lara.training.fit import build
+
+    dm, module = build(compose(["experiment=tiny"]), {})  # (its encoder has no stochastic depth: same maths)
+    eager = module.model.train()
+    compiled = copy.deepcopy(eager)
+    compiled.compile()
+    torch.manual_seed(0)
+    cameras, (h, w) = dm.num_cameras, dm.image_size
+    images = torch.rand(2, cameras, 3, h, w)
+    intrinsics = torch.tensor([[40.0, 0, w / 2], [0, 40.0, h / 2], [0, 0, 1]]).expand(2, cameras, 3, 3)
+    cam_to_ego = torch.eye(4).expand(2, cameras, 4, 4)
+    target = (torch.rand(2, 1, *dm.grid.shape) > 0.9).float()
+
+    def logits_and_grads(model):
+        logits = model(images, intrinsics, cam_to_ego)
+        F.binary_cross_entropy_with_logits(logits, target).backward()
+        return logits.detach(), torch.cat([p.grad.flatten() for p in model.parameters()])
+
+    (logits_e, grads_e), (logits_c, grads_c) = logits_and_grads(eager), logits_and_grads(compiled)
+    relative = lambda a, b: ((a - b).norm() / a.norm()).item()
+    assert relative(logits_e, logits_c) < 1e-3 and relative(grads_e, grads_c) < 1e-3
