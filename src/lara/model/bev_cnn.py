@@ -12,13 +12,14 @@ from __future__ import annotations
 import math
 
 import torch
-import torch.nn.functional as F
 from timm.models.resnet import BasicBlock, make_blocks
 from torch import nn
 
+from lara.model.resize import bilinear_resize
+
 
 def _upsample(x: torch.Tensor, size) -> torch.Tensor:
-    return F.interpolate(x, size=size, mode="bilinear", align_corners=True)
+    return bilinear_resize(x, size, align_corners=True)
 
 
 # The memory layout of the convolutions, by width, measured on the 2-core CPU (oneDNN; forward +

@@ -22,8 +22,9 @@ from urllib.parse import urlparse
 
 import timm
 import torch
-import torch.nn.functional as F
 from torch import nn
+
+from lara.model.resize import bilinear_resize
 
 HUB_TIMEOUT_S = 3.0
 
@@ -146,9 +147,9 @@ def check_pixel_offset(name: str, strides, fused: bool, pixel_offset: float, str
 def upsample_stride16(x16: torch.Tensor, size8, mode: str = "centres") -> torch.Tensor:
     """[N, C, h16, w16] -> [N, C, h8, w8]: stride-8 cell u reads the stride-16 map at u / 2 ("centres")."""
     if mode == "stretch":
-        return F.interpolate(x16, size=tuple(size8), mode="bilinear", align_corners=True)
+        return bilinear_resize(x16, size8, align_corners=True)
     h16, w16 = x16.shape[-2:]
-    up = F.interpolate(x16, size=(2 * h16 - 1, 2 * w16 - 1), mode="bilinear", align_corners=True)
+    up = bilinear_resize(x16, (2 * h16 - 1, 2 * w16 - 1), align_corners=True)
     pad_h, pad_w = size8[0] - up.shape[-2], size8[1] - up.shape[-1]  # 0 or 1 each (ceil-mode strides)
     # The last row / column repeated, as F.pad(mode="replicate") would, but by concatenation: torch
     # 2.14's inductor fails a stride assertion in replication_pad2d_backward on channels-last maps,

@@ -26,7 +26,6 @@ built here as a part of its attention (lara.model.attention_layers).
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from lara.geometry import BevGrid, downsampled_grid_shape
@@ -35,6 +34,7 @@ from lara.model.attention_layers import (CompetitionOverQueries, CrossAttentionB
 from lara.model.azimuth_prior import AzimuthPrior, load_old_prior_keys
 from lara.model.bev_cnn import BevDecoderCNN
 from lara.model.bev_model import BevModel
+from lara.model.resize import bilinear_resize
 
 
 def two_layer_mlp(in_dim: int, out_dim: int) -> nn.Sequential:
@@ -197,7 +197,7 @@ class LaRa(BevModel):
 
         bev = bev.reshape(b, xq, yq, -1).permute(0, 3, 1, 2)  # [B, p, Xq, Yq], channels-last strides
         if (xq, yq) != self.grid.shape:
-            bev = F.interpolate(bev, size=self.grid.shape, mode="bilinear", align_corners=False)
+            bev = bilinear_resize(bev, self.grid.shape, align_corners=False)
         logits = self.bev_cnn(bev)  # [B, T, X, Y]
         if return_attention:
             # feat_hw: the (h, w) of each camera's token grid, to unflatten the input attention's

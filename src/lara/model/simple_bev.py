@@ -30,6 +30,7 @@ from torch import nn
 
 from lara.geometry import BevGrid
 from lara.model.bev_model import BevModel
+from lara.model.resize import bilinear_resize
 
 # A voxel closer to a camera's image plane than this (metres of depth), or behind it, gets no sample
 # from that camera (official code: utils/vox.py keeps depth > 0 and divides by max(depth, 1e-6)).
@@ -182,7 +183,7 @@ class UpsamplingAdd(nn.Module):
     def forward(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
         # To the skip's exact size rather than x2, so odd grid sizes come back unchanged; the same
         # as the official x2 (align_corners=False) when the sizes are even.
-        x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+        x = bilinear_resize(x, skip.shape[-2:], align_corners=False)
         return self.proj(x) + skip
 
 
