@@ -250,6 +250,38 @@ def test_the_bev_cnn_gives_the_same_logits_and_gradients_in_either_layout():
     assert (grad - other_grad).norm() <= 1e-5 * grad.norm()
 
 
+def test_the_nchw_bev_cnn_converts_a_channels_last_input_after_its_stem_not_before():
+    """LaRa's decoder hands the BEV CNN a channels-last map; at width 64 on the CPU the stem reads it as
+    it comes and only its 16x smaller output is converted to NCHW (the full-size conversion cost more
+    than the stem). Same logits and input gradient as an NCHW input, no copy of the full-size map."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class FullSizeCopies(TorchDispatchMode):
+        def __init__(self, numel):
+            super().__init__()
+            self.numel, self.count = numel, 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            out = func(*args, **(kwargs or {}))
+            if func in (torch.ops.aten.clone.default, torch.ops.aten.copy_.default) and out.numel() == self.numel:
+                self.count += 1
+            return out
+
+    torch.manual_seed(0)
+    cnn = BevDecoderCNN(in_channels=24, num_outputs=2, width=64).eval()  # (24: no other map has its size)
+    nhwc = torch.randn(2, 24, 20, 24, requires_grad=True)  # [B, X, Y, C] as LaRa's decoder gives it
+    nchw = nhwc.detach().permute(0, 3, 1, 2).contiguous().requires_grad_()
+    with FullSizeCopies(nhwc.numel()) as copies:
+        out = cnn(nhwc.permute(0, 3, 1, 2))
+        out.square().sum().backward()
+    assert copies.count == 0
+    expected = cnn(nchw)
+    expected.square().sum().backward()
+    torch.testing.assert_close(out, expected, rtol=1e-4, atol=1e-5)
+    # The input gradient sums over kernel taps in another order: equal up to float32 rounding, by norm.
+    assert (nhwc.grad.permute(0, 3, 1, 2) - nchw.grad).norm() <= 1e-5 * nchw.grad.norm()
+
+
 # ----------------------------------------------------------------------------- LaRa
 
 

@@ -88,10 +88,15 @@ class BevDecoderCNN(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # A convolution runs NHWC when its input or its weight is NHWC, so NCHW needs both (the weights
         # are set in __init__); on CUDA, NCHW weights are converted for each call, a small copy.
-        nhwc = x.is_cuda or self.channels_last_on_cpu
-        x = x.contiguous(memory_format=torch.channels_last if nhwc else torch.contiguous_format)
+        layout = torch.channels_last if x.is_cuda or self.channels_last_on_cpu else torch.contiguous_format
+        if layout == torch.channels_last:
+            x = x.contiguous(memory_format=layout)
+        # Otherwise the stem reads its input in the layout it comes in and NCHW starts at its output:
+        # LaRa's decoder gives channels-last strides, and converting its 256 channels at full size
+        # cost more than the stem (measured at 200 x 200, 2 threads, stem forward + backward: 347 ms
+        # converted first, 207 ms as it comes, its 16x smaller output converted after).
         size = x.shape[-2:]
-        x1 = self.layer1(self.stem(x))  # [B, w, X/2, Y/2]
+        x1 = self.layer1(self.stem(x).contiguous(memory_format=layout))  # [B, w, X/2, Y/2]
         x3 = self.layer3(self.layer2(x1))  # [B, 4w, X/8, Y/8]
         x = self.up1(torch.cat([x1, _upsample(x3, x1.shape[-2:])], dim=1))  # [B, 4w, X/2, Y/2]
         return self.head(_upsample(x, size))  # [B, T, X, Y]
