@@ -35,6 +35,23 @@ from lara.training.build import build_model
 from lara.training.module import make_adamw
 
 
+def random_train_step(cfg, batch: int):
+    """An experiment's model (random weights, train mode), its AdamW, forward_backward() of one random
+    CPU batch (loss, zero_grad, backward; the optimiser step is the caller's) and the batch's inputs."""
+    grid = BevGrid.from_config(cfg.grid)
+    cameras = len(cfg.data.get("cameras") or range(6))
+    model = build_model(cfg, num_cameras=cameras, grid=grid, num_outputs=1, image_size=tuple(cfg.data.image_size)).train()
+    optimiser = make_adamw(model.parameters(), lr=1e-4, weight_decay=1e-7)
+    images, intrinsics, cam_to_ego, target = random_batch(batch, cameras, cfg.data.image_size, grid.shape, "cpu")
+
+    def forward_backward():
+        loss = F.binary_cross_entropy_with_logits(model(images, intrinsics, cam_to_ego), target)
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+
+    return model, optimiser, forward_backward, (images, intrinsics, cam_to_ego)
+
+
 def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
     a, b = torch.randn(n, n), torch.randn(n, n)
     a @ b  # warm-up
@@ -100,16 +117,8 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     cfg = compose_experiment(args.experiment, args.overrides)
-    grid = BevGrid.from_config(cfg.grid)
-    cameras = len(cfg.data.get("cameras") or range(6))
-    model = build_model(cfg, num_cameras=cameras, grid=grid, num_outputs=1, image_size=tuple(cfg.data.image_size)).train()
-    optimiser = make_adamw(model.parameters(), lr=1e-4, weight_decay=1e-7)
-    images, intrinsics, cam_to_ego, target = random_batch(args.batch, cameras, cfg.data.image_size, grid.shape, "cpu")
-
-    def forward_backward():
-        loss = F.binary_cross_entropy_with_logits(model(images, intrinsics, cam_to_ego), target)
-        optimiser.zero_grad(set_to_none=True)
-        loss.backward()
+    model, optimiser, forward_backward, (images, intrinsics, cam_to_ego) = random_train_step(cfg, args.batch)
+    cameras, grid = images.shape[1], BevGrid.from_config(cfg.grid)
 
     rate_before = matmul_gflops()
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, {args.experiment} {args.overrides}, "

@@ -40,6 +40,9 @@ fail_for_test: false       # tests: raise right after setup to exercise the fail
 matmul_precision: high     # torch.set_float32_matmul_precision (TF32 on Ampere+ GPUs)
 compile: false             # torch.compile the model: on the 2-core CPU the paper-scale step is faster, the CPU demo's
                            # is not (docs/performance.md); the first step compiles (minutes on a CPU)
+malloc: auto               # keep | system | auto: glibc's malloc keeps freed memory in the process instead of giving it
+                           # back (no page faults for the next step's blocks: the paper step 0.71x eager, 0.82x compiled
+                           # on the 2-core CPU, docs/performance.md); auto = keep where glibc has it (Linux), system = as is
 memory_limit_gib: auto     # refuse sizes whose attention scores for one step (estimated) exceed this many GiB:
                            # auto = this machine's memory (on a GPU, set the GPU's), null = no check
 
@@ -119,7 +122,7 @@ hydra:
         # with another logger or without progress bars still finds (and skips) its finished points.
         exclude_keys: [sweep, launcher, hydra.sweep.dir, data.dataroot, logger, logger.mode,
                        trainer.enable_progress_bar, hydra.launcher.partition, resume_finished, memory_limit_gib,
-                       reuse_runs_from]
+                       reuse_runs_from, malloc]
   job_logging:
     root:
       level: INFO

@@ -69,6 +69,7 @@ REFUSED = [
     ("optim.lr=0", "optim.lr=0: must be a finite number > 0"),
     ("optim.lr=nan", "optim.lr=nan: must be a finite number > 0"),
     ("compile=fast", "compile='fast': must be true or false"),
+    ("malloc=jemalloc", "malloc='jemalloc': must be one of auto, keep, system"),
     ("optim.weight_decay=-0.1", "optim.weight_decay=-0.1: must be a finite number >= 0"),
     ("optim.pos_weight=0", "optim.pos_weight=0: must be a finite number > 0"),
     ("scheduler.name=linear", "scheduler.name='linear': must be one of constant, step, cosine"),

@@ -240,6 +240,7 @@ def test_azimuth_curriculum_final_checkpoint_has_no_prior_and_ignores_extrinsics
     assert record["best"]["may_be_best"] and record["best"]["step"] > 2  # chosen after the fade only
     # no encoder file (random start), and the process's thread count (run() sets OMP_NUM_THREADS=1)
     assert record["encoder_weights"] is None and record["torch_threads"] == 1
+    assert record["malloc"] == ("keep" if sys.platform.startswith("linux") else "system")  # malloc: auto
     history = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=True)["lara_history"]
     assert [(h["step"], h["may_be_best"]) for h in history] == [(2, False), (4, True)]  # step 2: bias at 0.5
     ckpts = sorted((tmp_path / "run" / "checkpoints").glob("*.ckpt"))

@@ -24,6 +24,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from lara.model_keys import LARA_TARGET, model_target
 from lara.paths import CONF_DIR
 from lara.records import LOGGING_CALLBACKS, RENAMED_KEYS
+from lara.training.malloc import MALLOC_CHOICES
 
 # Lightning's seed_everything accepts numpy's uint32 seeds only.
 MAX_SEED = 2**32 - 1
@@ -138,6 +139,7 @@ def config_problems(cfg: DictConfig) -> list[str]:
     p.boolean("compile")
     p.choice("test_checkpoint", ("best", "last"))
     p.choice("matmul_precision", MATMUL_PRECISIONS)
+    p.choice("malloc", MALLOC_CHOICES)
     grid_shape = _check_grid(p)
     _check_derived_keys(p)
     lara = model_target(cfg) == LARA_TARGET  # a baseline checks its own arguments when it is built

@@ -51,6 +51,7 @@ RESULT_NEUTRAL_KEYS = (
     "name", "sweep_name", "sweep", "launcher", "hydra", "logger", "trainer.enable_progress_bar",
     "data.cache_dir", "data.dataroot", "data.render_processes", "data.num_workers",
     "resume_finished", "reuse_runs_from", "existing_run", "max_minutes", "memory_limit_gib",
+    "malloc",  # where freed blocks go (lara.training.malloc) changes no value
     # Where the pretrained encoder is cached (LARA_CACHE: another machine, another path) and how
     # often its pretraining logs: the two keys outside the checkpoint's cache key.
     "encoder_pretraining.cache_dir", "encoder_pretraining.log_every",
@@ -279,6 +280,7 @@ class RunRecord:
     # What a same-config re-run needs to be bit-for-bit this run, beside the config: the float sums'
     # order follows the thread count, and the encoder file's bytes differ between machines.
     torch_threads: int | None = None  # torch.get_num_threads() of the process that trained (None: not recorded)
+    malloc: str | None = None  # "keep" | "system": the allocator setting the run trained with (lara.training.malloc)
     encoder_weights: dict | None = None  # lara.training.build.encoder_weights_file: {"path", "sha256", ...}
     commit: str | None = None  # the checkout that trained it (lara.paths.git_commit); None: made before it was recorded
     started_at: str | None = None  # this attempt's start and end, UTC ISO 8601 (None: killed, or made before

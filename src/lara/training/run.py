@@ -37,6 +37,7 @@ from lara.training.checkpoints import SIGTERM_EXIT, check_checkpoint, sigterm_en
 from lara.hydra_context import hydra_context
 from lara.training.build import encoder_weights_file
 from lara.training.fit import build, finish_wandb, fit
+from lara.training.malloc import apply_malloc
 from lara.recipe import recipe_differences
 from lara.records import CHOICE_GROUPS, HPARAM_KEYS, RunRecord, result_config, utc_iso
 from lara.run_summary import print_summary
@@ -163,6 +164,7 @@ def _train(cfg: DictConfig, output_dir: Path, choices: dict, overrides: list, mu
     start = time.time() - (earlier_s or 0.0)
     record.started_at = utc_iso(time.time())
     try:
+        record.malloc = apply_malloc(cfg.malloc)  # before any worker forks: they inherit it
         dm, module = build(cfg, choices)
         record.encoder_weights = encoder_weights_file(cfg)  # the file build read, so it is there to hash
     except BaseException as e:  # noqa: BLE001 - a finished run (or an unreadable record) is left as it was

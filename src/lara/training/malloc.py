@@ -1,0 +1,66 @@
+"""Keep freed memory in the process: glibc's malloc without mmap and without trimming, for training.
+
+By default glibc hands a freed block above its mmap threshold (which adapts, up to 32 MiB) back to
+the system, and the heap's free top above a trim threshold too; the next train step allocates the
+same sizes again and touches every page of them anew, one page fault per 4 KiB. On the 2-core CPU
+the paper-scale step took about 280 k minor faults a step (1.0-1.3 s of system time) and the
+official code's 0.7-1.4 M. `python benchmarks/bench_malloc.py` (fresh processes in turn, each side
+its own: glibc's defaults cannot be restored inside a process): paper step eager 0.71x, compiled
+0.82x with keep (medians of 4 rounds), peak resident memory 6 % and 17 % higher; the CPU demo's
+small tensors never leave the heap (no faults either way), so it is unchanged. Freed memory is
+reused instead of returned, so a process stays at its peak, which a training process reaches every
+step anyway.
+
+Only glibc (Linux) has mallopt; `malloc: auto` leaves other systems' allocators as they are.
+Where blocks sit in memory changes no value: the setting is result-neutral.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+
+log = logging.getLogger(__name__)
+
+MALLOC_CHOICES = ("auto", "keep", "system")  # conf/train.yaml's `malloc`
+
+# glibc's malloc.h
+M_TRIM_THRESHOLD = -1
+M_MMAP_MAX = -4
+TRIM_THRESHOLD = 2**31 - 1  # mallopt takes an int: free heap top up to 2 GiB stays in the process
+
+
+class MallocUnavailable(RuntimeError):
+    """This system's C library has no glibc mallopt."""
+
+
+def keep_freed_memory() -> None:
+    """Large blocks from the heap instead of mmap (M_MMAP_MAX = 0), and the heap's free top kept
+    (M_TRIM_THRESHOLD), for the whole process and the processes it forks from now on."""
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError) as error:
+        raise MallocUnavailable(f"this system has no glibc mallopt ({error})") from error
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    if mallopt(M_MMAP_MAX, 0) != 1 or mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD) != 1:
+        raise MallocUnavailable(f"glibc's mallopt refused M_MMAP_MAX = 0 or M_TRIM_THRESHOLD = {TRIM_THRESHOLD}")
+
+
+def apply_malloc(choice: str) -> str:
+    """Apply conf/train.yaml's `malloc` and return what the process now runs: "keep" or "system".
+
+    keep: as keep_freed_memory, refused with the reason where it cannot be; auto: the same where
+    glibc has it, else the system's allocator as it is; system: nothing changed."""
+    if choice not in MALLOC_CHOICES:
+        raise ValueError(f"malloc={choice!r}: expected one of {', '.join(MALLOC_CHOICES)}")
+    if choice == "system":
+        return "system"
+    try:
+        keep_freed_memory()
+    except MallocUnavailable as error:
+        if choice == "keep":
+            raise ValueError(f"malloc=keep: {error}; malloc=auto or malloc=system runs with this system's allocator") from error
+        log.info("malloc=auto: %s; the system's allocator is left as it is", error)
+        return "system"
+    log.info("malloc=%s: glibc's malloc keeps freed memory in this process (lara.training.malloc)", choice)
+    return "keep"
