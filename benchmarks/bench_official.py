@@ -19,6 +19,16 @@ The two models' steps alternate (official, ours, official, ...) so that a change
 machine's speed falls on both; the medians and their ratio are printed. With --compile a third
 side joins the rotation: ours under torch.compile (training's `compile=true`), the same weights
 and inputs, compiled in a warm-up whose time is printed apart.
+
+Each side's minor page faults a step are printed too: glibc's malloc gives large freed blocks back
+to the system and every step touches them anew, which costs the official step much more than ours
+on the 2-core CPU (docs/performance.md). `--malloc keep` switches that off for the whole process,
+both sides alike, as training's `malloc=keep` does for ours (lara.training.malloc); Linux only.
+
+Last, what the step could be: the FLOPs of one step of each side (forward + backward, counted as
+profile_step.py counts them) and the GFLOP/s of a large matmul measured in the same run, before and
+after the steps; from them each step against its FLOPs at that rate, and the rate our step would
+need to be 3x faster than the official one.
 """
 
 from __future__ import annotations
@@ -33,9 +43,13 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
+from torch.utils.flop_counter import FlopCounterMode
+
 from bench_gpu import compose_experiment, random_batch
+from profile_step import FLOP_FORMULAS, matmul_gflops
 from lara.geometry import BevGrid
 from lara.training.build import build_model
+from lara.training.malloc import apply_malloc
 from lara.training.module import make_adamw
 
 OFFICIAL_EXPERIMENT = "LaRa_inCamrays_outCoord"  # rays in, coordinates + radius out: our paper_setting2_vis0
@@ -68,14 +82,29 @@ def official_model(repo: Path) -> torch.nn.Module:
     return instantiate(cfg.model.net)
 
 
+def minor_faults() -> int:
+    """This process's minor page faults so far (0 where the platform does not count them)."""
+    try:
+        import resource
+    except ImportError:  # Windows
+        return 0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--official", type=Path, required=True, help="a checkout of github.com/valeoai/LaRa")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--steps", type=int, default=3, help="timed steps of each model (after one warm-up each)")
     parser.add_argument("--compile", action="store_true", help="also time our step under torch.compile")
+    parser.add_argument("--malloc", choices=("system", "keep"), default="system",
+                        help="keep: glibc's malloc keeps freed memory, as training's malloc=keep, for both sides")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of our model, e.g. latents.N=128")
     args = parser.parse_args(argv)
+    try:
+        apply_malloc(args.malloc)
+    except ValueError as error:
+        raise SystemExit(f"--malloc keep needs glibc's mallopt (Linux): {error.__cause__ or error}") from error
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
 
@@ -113,22 +142,46 @@ def main(argv=None) -> int:
     count = lambda m: sum(p.numel() for p in m.parameters()) / 1e6
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, batch 1 x 6 x {list(cfg.data.image_size)}, "
           f"grid {list(grid.shape)}; parameters: official {count(theirs):.2f} M, ours {count(ours):.2f} M")
+    flops = {}
+    for name, forward in (("official", lambda: theirs(images, rots, trans, intrinsics)),
+                          ("ours", lambda: ours(images, intrinsics, cam_to_ego))):
+        with FlopCounterMode(display=False, custom_mapping=FLOP_FORMULAS) as counter:
+            F.binary_cross_entropy_with_logits(forward(), target, pos_weight=pos_weight).backward()
+        flops[name] = counter.get_total_flops()
+    ours.zero_grad(set_to_none=True)
+    theirs.zero_grad(set_to_none=True)
+    rate_before = matmul_gflops()
     times = {name: [] for name in steps}
+    faults = {name: [] for name in steps}
     for name, step in steps.items():
         start = time.perf_counter()
         step()  # warm-up (compiles the compiled side's forward and backward)
         print(f"{name}: warm-up step {time.perf_counter() - start:.1f} s", flush=True)
     for _ in range(args.steps):
         for name, step in steps.items():
-            start = time.perf_counter()
+            start, start_faults = time.perf_counter(), minor_faults()
             step()
             times[name].append(time.perf_counter() - start)
+            faults[name].append(minor_faults() - start_faults)
     median = {name: statistics.median(t) for name, t in times.items()}
     for name, t in times.items():
-        print(f"{name}: {median[name]:.3f} s per step (median of {len(t)}: {', '.join(f'{x:.2f}' for x in t)})")
+        print(f"{name}: {median[name]:.3f} s per step (median of {len(t)}: {', '.join(f'{x:.2f}' for x in t)}); "
+              f"{statistics.median(faults[name]):,.0f} minor page faults a step")
+    print(f"malloc: {args.malloc}")
     print(f"official / ours = {median['official'] / median['ours']:.2f}x")
     if args.compile:
         print(f"official / ours, compiled = {median['official'] / median['ours, compiled']:.2f}x")
+    # The matmul rate moves on a shared machine: measured before and after, the bound takes the higher.
+    rate_after = matmul_gflops()
+    rate = max(rate_before, rate_after)
+    print(f"FLOPs of one step (forward + backward): official {flops['official'] / 1e9:.1f} G, ours {flops['ours'] / 1e9:.1f} G; "
+          f"matmul 2048^3 fp32: {rate_before:.1f} GFLOP/s before the steps, {rate_after:.1f} after")
+    for name, t in median.items():
+        bound = flops["official" if name == "official" else "ours"] / 1e9 / rate
+        print(f"{name}: step / (its FLOPs at {rate:.1f} GFLOP/s) = {t:.3f} / {bound:.3f} s = {t / bound:.2f}x")
+    target = median["official"] / 3
+    print(f"3x the official step = {target:.3f} s: our FLOPs at {flops['ours'] / 1e9 / target:.1f} GFLOP/s, "
+          f"{flops['ours'] / 1e9 / target / rate:.2f}x the matmul rate")
     return 0
 
 
