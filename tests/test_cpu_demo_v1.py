@@ -162,8 +162,9 @@ def flat_config(overrides) -> dict:
     cfg = compose(overrides)
     cfg.data.cache_dir = None
     flat = flatten(OmegaConf.to_container(cfg, resolve=True))
-    # Limits a run is checked against, and where a sweep point may copy its finished run from: not part of what it trains.
-    for guard in ("max_minutes", "memory_limit_gib", "reuse_runs_from"):
+    # Limits a run is checked against, where a sweep point may copy its finished run from and how the process
+    # allocates memory: not part of what it trains.
+    for guard in ("max_minutes", "memory_limit_gib", "reuse_runs_from", "malloc"):
         flat.pop(guard)
     return flat
 

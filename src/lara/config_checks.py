@@ -24,7 +24,6 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from lara.model_keys import LARA_TARGET, model_target
 from lara.paths import CONF_DIR
 from lara.records import LOGGING_CALLBACKS, RENAMED_KEYS
-from lara.training.malloc import MALLOC_CHOICES
 
 # Lightning's seed_everything accepts numpy's uint32 seeds only.
 MAX_SEED = 2**32 - 1
@@ -35,6 +34,7 @@ NUSCENES_IMAGE_HW = (900, 1600)
 TASKS = ("vehicle", "drivable")
 SCHEDULERS = ("constant", "step", "cosine", "hold_cosine", "one_cycle")
 MATMUL_PRECISIONS = ("highest", "high", "medium")
+MALLOC_CHOICES = ("auto", "keep", "system")  # lara.training.malloc
 _ABSENT = object()
 
 

@@ -20,9 +20,10 @@ from __future__ import annotations
 import ctypes
 import logging
 
+from lara.config_checks import MALLOC_CHOICES  # conf/train.yaml's `malloc`
+
 log = logging.getLogger(__name__)
 
-MALLOC_CHOICES = ("auto", "keep", "system")  # conf/train.yaml's `malloc`
 
 # glibc's malloc.h
 M_TRIM_THRESHOLD = -1
