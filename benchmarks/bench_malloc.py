@@ -70,6 +70,8 @@ def main(argv=None) -> int:
     parser.add_argument("--child", choices=SIDES, help=argparse.SUPPRESS)
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. latents.N=128")
     args = parser.parse_args(argv)
+    if any(o.lstrip("+~").startswith("malloc=") for o in args.overrides):
+        parser.error("bench_malloc.py sets malloc itself (system, then keep, in turn): leave the malloc override out")
     if args.child:
         print(json.dumps(child(args)))
         return 0

@@ -7,7 +7,8 @@
     python benchmarks/bench_model.py --threads 2 --skip-paper-step --compile   # torch.compile
     python benchmarks/bench_model.py --threads 2 --skip-paper-step --unfused   # the for-loop AdamW
 
-Configs measured, composed from conf/ exactly as training composes them (so they never drift):
+Configs measured, composed from conf/ exactly as training composes them (so they never drift; the
+process's `malloc` set as training sets it, `malloc=system` to leave glibc as it is):
 - paper: the model's paper-scale experiment (PAPER_EXPERIMENTS; LaRa's is `paper_setting2_vis0`:
   EfficientNet-B4, N = M = 256, L = 4, 200 x 200 grid, 6 x 224 x 480 images; the official model
   has about 11.8 M parameters);
@@ -35,6 +36,7 @@ from lara.geometry import BevGrid, camera_rotation, rigid_transform
 from lara.model.lara import LaRa
 from lara.paths import CONF_DIR
 from lara.training.build import build_model
+from lara.training.malloc import apply_malloc
 from lara.training.module import make_adamw
 
 YAWS = (55.0, 0.0, -55.0, 110.0, 180.0, -110.0)  # the nuScenes camera order
@@ -61,6 +63,7 @@ def build(name: str, overrides: list[str], cameras: int = 6, model_name: str = "
         cfg = compose("train", overrides=[*config_overrides(name, model_name), "encoder.pretrained=false", *overrides])
     with open_dict(cfg):
         cfg.encoder_pretraining = None
+    apply_malloc(cfg.malloc)  # as training sets up its process (the override malloc=system: glibc as it is)
     image_size = tuple(cfg.data.image_size)
     grid = BevGrid.from_config(cfg.grid)
     model = build_model(cfg, num_cameras=cameras, grid=grid, num_outputs=1,

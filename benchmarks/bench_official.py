@@ -22,8 +22,9 @@ and inputs, compiled in a warm-up whose time is printed apart.
 
 Each side's minor page faults a step are printed too: glibc's malloc gives large freed blocks back
 to the system and every step touches them anew, which costs the official step much more than ours
-on the 2-core CPU (docs/performance.md). `--malloc keep` switches that off for the whole process,
-both sides alike, as training's `malloc=keep` does for ours (lara.training.malloc); Linux only.
+on the 2-core CPU (docs/performance.md). The process is set up as training sets up its own: with
+`malloc=auto` (the default; lara.training.malloc) glibc keeps freed memory, for both sides alike;
+the override `malloc=system` leaves glibc as it is.
 
 Last, what the step could be: the FLOPs of one step of each side (forward + backward, counted as
 profile_step.py counts them) and the GFLOP/s of a large matmul measured in the same run, before and
@@ -97,18 +98,13 @@ def main(argv=None) -> int:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--steps", type=int, default=3, help="timed steps of each model (after one warm-up each)")
     parser.add_argument("--compile", action="store_true", help="also time our step under torch.compile")
-    parser.add_argument("--malloc", choices=("system", "keep"), default="system",
-                        help="keep: glibc's malloc keeps freed memory, as training's malloc=keep, for both sides")
-    parser.add_argument("overrides", nargs="*", help="Hydra overrides of our model, e.g. latents.N=128")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides of our model, e.g. latents.N=128 or malloc=system")
     args = parser.parse_args(argv)
-    try:
-        apply_malloc(args.malloc)
-    except ValueError as error:
-        raise SystemExit(f"--malloc keep needs glibc's mallopt (Linux): {error.__cause__ or error}") from error
+    cfg = compose_experiment("paper_setting2_vis0", args.overrides)
+    malloc = apply_malloc(cfg.malloc)  # as training sets up its process; here for both sides
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
 
-    cfg = compose_experiment("paper_setting2_vis0", args.overrides)
     grid = BevGrid.from_config(cfg.grid)
     ours = build_model(cfg, num_cameras=6, grid=grid, num_outputs=1, image_size=tuple(cfg.data.image_size)).train()
     theirs = official_model(args.official).train()
@@ -167,7 +163,7 @@ def main(argv=None) -> int:
     for name, t in times.items():
         print(f"{name}: {median[name]:.3f} s per step (median of {len(t)}: {', '.join(f'{x:.2f}' for x in t)}); "
               f"{statistics.median(faults[name]):,.0f} minor page faults a step")
-    print(f"malloc: {args.malloc}")
+    print(f"malloc: {malloc} (both sides)")
     print(f"official / ours = {median['official'] / median['ours']:.2f}x")
     if args.compile:
         print(f"official / ours, compiled = {median['official'] / median['ours, compiled']:.2f}x")

@@ -5,7 +5,8 @@
     python benchmarks/profile_step.py --threads 2 model=lift_splat --experiment lift_splat_setting2_vis0
     python benchmarks/profile_step.py --threads 2 --compile --ops 15   # compiled: the step's top operators
 
-One process, random weights and inputs (the config composed from conf/ as training composes it).
+One process, random weights and inputs (the config composed from conf/ as training composes it, and
+the process's malloc set as training sets it: `malloc=system` to leave glibc as it is).
 Printed: the GFLOP/s of a large fp32 matmul measured in the same run (before and after the steps); the FLOPs of one train step
 (forward + backward, counted by torch's FlopCounterMode); then per top-level module (each call
 replayed alone, forward + backward) its seconds, share of the step, GFLOPs and the rate it
@@ -32,6 +33,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from bench_gpu import compose_experiment, random_batch
 from lara.geometry import BevGrid
 from lara.training.build import build_model
+from lara.training.malloc import apply_malloc
 from lara.training.module import make_adamw
 
 
@@ -117,12 +119,13 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     cfg = compose_experiment(args.experiment, args.overrides)
+    malloc = apply_malloc(cfg.malloc)  # as training sets up its process (the override malloc=system: glibc as it is)
     model, optimiser, forward_backward, (images, intrinsics, cam_to_ego) = random_train_step(cfg, args.batch)
     cameras, grid = images.shape[1], BevGrid.from_config(cfg.grid)
 
     rate_before = matmul_gflops()
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, {args.experiment} {args.overrides}, "
-          f"batch {args.batch} x {cameras} x {list(cfg.data.image_size)}, grid {list(grid.shape)}")
+          f"batch {args.batch} x {cameras} x {list(cfg.data.image_size)}, grid {list(grid.shape)}, malloc {malloc}")
 
     counter = FlopCounterMode(display=False, custom_mapping=FLOP_FORMULAS)
     with counter:
