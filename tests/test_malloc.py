@@ -100,7 +100,8 @@ def test_auto_without_glibc_leaves_the_allocator_and_says_so(no_glibc, caplog):
     assert "malloc=auto: this system has no glibc mallopt" in caplog.text
 
 
-def test_system_changes_nothing(no_glibc):
+def test_system_changes_nothing(no_glibc, monkeypatch):
+    monkeypatch.setattr(malloc, "_kept", False)  # as in a fresh process (this one may have trained with keep)
     assert malloc.apply_malloc("system") == "system"  # mallopt is not even looked up
 
 
@@ -122,3 +123,11 @@ def test_the_malloc_benchmark_runs_each_side_in_its_own_process_and_prints_the_p
     for side in ("system", "keep"):
         assert re.search(rf"^\| {side} \| [\d.]+ s \| [\d,]+ \| [\d.]+ \| [\d.]+ \|$", out, flags=re.M), side
     assert re.search(r"^keep / system by round: [\d.]+, [\d.]+; median [\d.]+, keep faster in \d of 2$", out, flags=re.M)
+
+
+def test_system_after_keep_in_one_process_is_recorded_as_keep(monkeypatch, caplog):
+    """A reused sweep worker cannot go back to glibc's defaults: what it returns stays true."""
+    monkeypatch.setattr(malloc, "_kept", True)
+    with caplog.at_level(logging.WARNING, logger=malloc.__name__):
+        assert malloc.apply_malloc("system") == "keep"
+    assert "this process already keeps freed memory" in caplog.text

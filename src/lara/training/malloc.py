@@ -31,6 +31,9 @@ M_MMAP_MAX = -4
 TRIM_THRESHOLD = 2**31 - 1  # mallopt takes an int: free heap top up to 2 GiB stays in the process
 
 
+_kept = False  # set once keep_freed_memory succeeded: glibc's adaptive defaults cannot be restored after it
+
+
 class MallocUnavailable(RuntimeError):
     """This system's C library has no glibc mallopt."""
 
@@ -45,16 +48,23 @@ def keep_freed_memory() -> None:
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
     if mallopt(M_MMAP_MAX, 0) != 1 or mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD) != 1:
         raise MallocUnavailable(f"glibc's mallopt refused M_MMAP_MAX = 0 or M_TRIM_THRESHOLD = {TRIM_THRESHOLD}")
+    global _kept
+    _kept = True
 
 
 def apply_malloc(choice: str) -> str:
     """Apply conf/train.yaml's `malloc` and return what the process now runs: "keep" or "system".
 
     keep: as keep_freed_memory, refused with the reason where it cannot be; auto: the same where
-    glibc has it, else the system's allocator as it is; system: nothing changed."""
+    glibc has it, else the system's allocator as it is; system: nothing changed, which in a process
+    that kept freed memory before (a reused sweep worker) is still "keep", and says so."""
     if choice not in MALLOC_CHOICES:
         raise ValueError(f"malloc={choice!r}: expected one of {', '.join(MALLOC_CHOICES)}")
     if choice == "system":
+        if _kept:
+            log.warning("malloc=system: this process already keeps freed memory (an earlier malloc=keep or auto in it); "
+                        "glibc's defaults cannot be restored inside a process, so it goes on as keep")
+            return "keep"
         return "system"
     try:
         keep_freed_memory()
