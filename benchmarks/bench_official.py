@@ -43,7 +43,6 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-
 from torch.utils.flop_counter import FlopCounterMode
 
 from bench_gpu import compose_experiment, random_batch
@@ -124,11 +123,10 @@ def main(argv=None) -> int:
             optimiser.step()
         return step
 
+    forwards = {"official": lambda: theirs(images, rots, trans, intrinsics), "ours": lambda: ours(images, intrinsics, cam_to_ego)}
     steps = {
-        "official": step_fn(theirs, torch.optim.AdamW(theirs.parameters(), lr=5e-4, weight_decay=1e-7),
-                            lambda: theirs(images, rots, trans, intrinsics)),
-        "ours": step_fn(ours, make_adamw(ours.parameters(), lr=5e-4, weight_decay=1e-7),
-                        lambda: ours(images, intrinsics, cam_to_ego)),
+        "official": step_fn(theirs, torch.optim.AdamW(theirs.parameters(), lr=5e-4, weight_decay=1e-7), forwards["official"]),
+        "ours": step_fn(ours, make_adamw(ours.parameters(), lr=5e-4, weight_decay=1e-7), forwards["ours"]),
     }
     if args.compile:
         compiled = copy.deepcopy(ours)
@@ -139,8 +137,7 @@ def main(argv=None) -> int:
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, batch 1 x 6 x {list(cfg.data.image_size)}, "
           f"grid {list(grid.shape)}; parameters: official {count(theirs):.2f} M, ours {count(ours):.2f} M")
     flops = {}
-    for name, forward in (("official", lambda: theirs(images, rots, trans, intrinsics)),
-                          ("ours", lambda: ours(images, intrinsics, cam_to_ego))):
+    for name, forward in forwards.items():
         with FlopCounterMode(display=False, custom_mapping=FLOP_FORMULAS) as counter:
             F.binary_cross_entropy_with_logits(forward(), target, pos_weight=pos_weight).backward()
         flops[name] = counter.get_total_flops()

@@ -38,8 +38,8 @@ reuse_runs_from: []        # in a sweep, dirs (multirun/<sweep>, docs/results/ru
 existing_run: refuse       # a single run into a dir that holds a finished run: refuse | continue | rerun | overwrite
 fail_for_test: false       # tests: raise right after setup to exercise the failure path
 matmul_precision: high     # torch.set_float32_matmul_precision (TF32 on Ampere+ GPUs)
-compile: false             # torch.compile the model: on the 2-core CPU the paper-scale step is faster, the CPU demo's
-                           # is not (docs/performance.md); the first step compiles (minutes on a CPU)
+compile: false             # torch.compile the model: on the 2-core CPU, with malloc=keep, neither the paper-scale step
+                           # nor the CPU demo's is faster (docs/performance.md); the first step compiles (minutes on a CPU)
 malloc: auto               # keep | system | auto: glibc's malloc keeps freed memory in the process instead of giving it
                            # back (no page faults for the next step's blocks: the paper step 0.71x eager, 0.82x compiled
                            # on the 2-core CPU, docs/performance.md); auto = keep where glibc has it (Linux), system = as is

@@ -3,8 +3,8 @@
 By default glibc hands a freed block above its mmap threshold (which adapts, up to 32 MiB) back to
 the system, and the heap's free top above a trim threshold too; the next train step allocates the
 same sizes again and touches every page of them anew, one page fault per 4 KiB. On the 2-core CPU
-the paper-scale step took about 280 k minor faults a step (1.0-1.3 s of system time) and the
-official code's 0.7-1.4 M. `python benchmarks/bench_malloc.py` (fresh processes in turn, each side
+the paper-scale step took 0.2-0.4 M minor faults a step (1.0-1.3 s of system time) and the
+official code's 0.6-1.5 M. `python benchmarks/bench_malloc.py` (fresh processes in turn, each side
 its own: glibc's defaults cannot be restored inside a process): paper step eager 0.71x, compiled
 0.82x with keep (medians of 4 rounds), peak resident memory 6 % and 17 % higher; the CPU demo's
 small tensors never leave the heap (no faults either way), so it is unchanged. Freed memory is
@@ -24,12 +24,10 @@ from lara.config_checks import MALLOC_CHOICES  # conf/train.yaml's `malloc`
 
 log = logging.getLogger(__name__)
 
-
 # glibc's malloc.h
 M_TRIM_THRESHOLD = -1
 M_MMAP_MAX = -4
 TRIM_THRESHOLD = 2**31 - 1  # mallopt takes an int: free heap top up to 2 GiB stays in the process
-
 
 _kept = False  # set once keep_freed_memory succeeded: glibc's adaptive defaults cannot be restored after it
 
