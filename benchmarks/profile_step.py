@@ -8,7 +8,8 @@
 One process, random weights and inputs (the config composed from conf/ as training composes it, and
 the process's malloc set as training sets it: `malloc=system` to leave glibc as it is).
 Printed: the GFLOP/s of a large fp32 matmul measured in the same run (before and after the steps); the FLOPs of one train step
-(forward + backward, counted by torch's FlopCounterMode); then per top-level module (each call
+(forward + backward, counted by torch's FlopCounterMode, with this file's formulas for what it miscounts:
+a grouped convolution's backward and the CPU attention kernels); then per top-level module (each call
 replayed alone, forward + backward) its seconds, share of the step, GFLOPs and the rate it
 reaches, and the optimiser step. The last line compares the step with its FLOPs at the matmul rate: a
 step within 2x of that bound spends its time computing, not waiting on memory or overheads.
@@ -75,7 +76,30 @@ def conv_backward_flops(grad_out_shape, x_shape, w_shape, _bias, _stride, _paddi
     return 2 * macs * (int(bool(output_mask[0])) + int(bool(output_mask[1])))
 
 
-FLOP_FORMULAS = {torch.ops.aten.convolution_backward: conv_backward_flops}
+def attention_flops(query_shape, key_shape, value_shape, *_args, out_shape=None, **_kwargs) -> int:
+    """FLOPs of the CPU flash attention's forward: scores = q @ k^T, then scores @ v, 2 x b x h x
+    s_q x s_k x (d_q + d_v). torch's counter has formulas for the CUDA kernels only, so without this
+    every SDPA of a CPU step counts 0 (the paper step's three attentions, 47 GFLOP, went uncounted)."""
+    b, h, s_q, d_q = query_shape
+    s_k, d_v = key_shape[-2], value_shape[-1]
+    return 2 * b * h * s_q * s_k * (d_q + d_v)
+
+
+def attention_backward_flops(_grad_out_shape, query_shape, key_shape, value_shape, *_args, out_shape=None,
+                             **_kwargs) -> int:
+    """FLOPs of the CPU flash attention's backward, counted as torch counts the CUDA flash kernels':
+    the scores recomputed (q @ k^T), then grad_scores = grad_out @ v^T, grad_v, grad_q and grad_k:
+    five products of the forward's sizes."""
+    b, h, s_q, d_q = query_shape
+    s_k, d_v = key_shape[-2], value_shape[-1]
+    return 2 * b * h * s_q * s_k * (3 * d_q + 2 * d_v)
+
+
+FLOP_FORMULAS = {
+    torch.ops.aten.convolution_backward: conv_backward_flops,
+    torch.ops.aten._scaled_dot_product_flash_attention_for_cpu: attention_flops,
+    torch.ops.aten._scaled_dot_product_flash_attention_for_cpu_backward: attention_backward_flops,
+}
 
 
 def captured_calls(model: torch.nn.Module, run) -> list[tuple[str, torch.nn.Module, tuple, dict]]:

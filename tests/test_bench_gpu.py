@@ -95,6 +95,27 @@ def test_the_profile_counts_a_depthwise_convolutions_backward_as_its_forward_twi
     assert counter.get_total_flops() == 3 * forward  # forward + grad_input + grad_weight
 
 
+def test_the_profile_counts_the_cpu_attention_as_its_products(monkeypatch):
+    import torch
+    import torch.nn.functional as F
+    from torch.utils.flop_counter import FlopCounterMode
+
+    monkeypatch.syspath_prepend(str(SCRIPT.parent))
+    spec = importlib.util.spec_from_file_location("profile_step", SCRIPT.parent / "profile_step.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    b, h, s_q, s_k, d = 1, 4, 32, 96, 8
+    q = torch.randn(b, h, s_q, d, requires_grad=True)
+    k, v = torch.randn(b, h, s_k, d, requires_grad=True), torch.randn(b, h, s_k, d, requires_grad=True)
+    product = 2 * b * h * s_q * s_k * d  # one of q @ k^T, scores @ v and the backward's products
+    with FlopCounterMode(display=False, custom_mapping=module.FLOP_FORMULAS) as counter:
+        out = F.scaled_dot_product_attention(q, k, v)
+    assert counter.get_total_flops() == 2 * product  # the forward: as the explicit attention's two bmm
+    with FlopCounterMode(display=False, custom_mapping=module.FLOP_FORMULAS) as counter:
+        out.sum().backward()
+    assert counter.get_total_flops() == 5 * product  # the scores recomputed, then four gradients
+
+
 @pytest.mark.slow
 def test_the_compiled_step_profile_names_its_operators_and_the_bound(capsys, monkeypatch):
     monkeypatch.syspath_prepend(str(SCRIPT.parent))
