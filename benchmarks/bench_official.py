@@ -27,7 +27,7 @@ on the 2-core CPU (docs/performance.md). The process is set up as training sets 
 the override `malloc=system` leaves glibc as it is.
 
 Last, what the step could be: the FLOPs of one step of each side (forward + backward, counted as
-profile_step.py counts them) and the GFLOP/s of a large matmul measured in the same run, before and
+profile_step.py counts them, and by operator) and the GFLOP/s of a large matmul measured in the same run, before and
 after the steps; from them each step against its FLOPs at that rate, and the rate our step would
 need to be 3x faster than the official one.
 """
@@ -141,6 +141,9 @@ def main(argv=None) -> int:
         with FlopCounterMode(display=False, custom_mapping=FLOP_FORMULAS) as counter:
             F.binary_cross_entropy_with_logits(forward(), target, pos_weight=pos_weight).backward()
         flops[name] = counter.get_total_flops()
+        by_op = sorted(counter.get_flop_counts()["Global"].items(), key=lambda item: -item[1])
+        print(f"{name}: GFLOP of one step by operator: "
+              + ", ".join(f"{op.__name__} {n / 1e9:.2f}" for op, n in by_op if n > 0))
     ours.zero_grad(set_to_none=True)
     theirs.zero_grad(set_to_none=True)
     rate_before = matmul_gflops()
