@@ -1,8 +1,10 @@
 """Train-step time with the system's malloc against training's `malloc=keep` (lara.training.malloc).
+With --eval, the forward of evaluation instead (eval mode, no autograd, as src/eval.py's `malloc`).
 
     python benchmarks/bench_malloc.py --threads 2                          # LaRa, paper config
     python benchmarks/bench_malloc.py --threads 2 --compile                # the same under torch.compile
     python benchmarks/bench_malloc.py --threads 2 --experiment cpu_demo_v1 --steps 8
+    python benchmarks/bench_malloc.py --threads 2 --eval --steps 5        # the paper model's evaluation forward
 
 glibc's malloc keeps its defaults only until a process changes them (its thresholds stop adapting
 once set), so each side runs in a fresh process of its own: rounds of two child processes, in
@@ -37,13 +39,20 @@ def child(args) -> dict:
     applied = apply_malloc(args.child)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    model, optimiser, forward_backward, _ = random_train_step(compose_experiment(args.experiment, args.overrides), args.batch)
+    model, optimiser, forward_backward, inputs = random_train_step(compose_experiment(args.experiment, args.overrides), args.batch)
     if args.compile:
         model.compile()  # in place, as training's compile=true
 
     def step():
+        if args.eval:
+            with torch.inference_mode():  # as Lightning's test loop runs the model
+                model(*inputs).sigmoid()
+            return
         forward_backward()
         optimiser.step()
+
+    if args.eval:
+        model.eval()
 
     for _ in range(2):  # compiles (forward, backward) under --compile; the heap settles under keep
         step()
@@ -67,6 +76,7 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=3, help="timed steps in each process (after two untimed)")
     parser.add_argument("--rounds", type=int, default=4, help="pairs of processes (system, keep) in turn")
     parser.add_argument("--compile", action="store_true", help="the step under torch.compile (training's compile=true)")
+    parser.add_argument("--eval", action="store_true", help="time evaluation's forward (eval mode, inference_mode), not a train step")
     parser.add_argument("--child", choices=SIDES, help=argparse.SUPPRESS)
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. latents.N=128")
     args = parser.parse_args(argv)
@@ -79,12 +89,13 @@ def main(argv=None) -> int:
         raise SystemExit("bench_malloc.py compares glibc's malloc settings: Linux only")
 
     print(f"torch {torch.__version__}, threads {args.threads}, {args.experiment} {args.overrides}, batch {args.batch}"
-          f"{', compiled' if args.compile else ''}; {args.rounds} rounds of {args.steps} timed steps a process")
+          f"{', compiled' if args.compile else ''}{', evaluation forward' if args.eval else ', train step'}; {args.rounds} rounds of {args.steps} timed steps a process")
     runs = {side: [] for side in SIDES}
     for r in range(args.rounds):
         for side in (SIDES if r % 2 == 0 else SIDES[::-1]):
             command = [sys.executable, __file__, "--child", side, "--experiment", args.experiment, "--batch", str(args.batch),
                        "--threads", str(args.threads), "--steps", str(args.steps), *(["--compile"] if args.compile else []),
+                       *(["--eval"] if args.eval else []),
                        *args.overrides]
             done = subprocess.run(command, capture_output=True, text=True)
             if done.returncode != 0:

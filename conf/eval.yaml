@@ -16,6 +16,9 @@ eval:
                            # data.num_val / num_test (SimScenes: samples are fixed by their index, so
                            # the first 200 are the training run's own 200; nuScenes splits are fixed)
 
+malloc: auto               # keep | system | auto, as in conf/train.yaml: glibc keeps freed memory in the process
+                           # (the paper model's evaluation forward on the 2-core CPU 0.68x, docs/performance.md); no value changes
+
 hydra:
   callbacks:
     output_dir_check:    # an unwritable output dir is named in one line

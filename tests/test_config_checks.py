@@ -277,9 +277,20 @@ def test_eval_metrics_record_the_checkpoints_hash_and_model(tiny_run, tmp_path):
     assert record["checkpoint_model"]["input_emb"]["_target_"] == "lara.embeddings.input.FourierEmbedding"
     assert record["checkpoint_model"]["latents"]["N"] == 8
     assert record["checkpoint_choices"]["input_emb"] == "fourier"
+    assert record["malloc"] == ("keep" if sys.platform.startswith("linux") else "system")  # eval's malloc: auto
     # the summary table shows the evaluated split's IoU, and no training rows it has no value for
     assert re.search(r"val val/iou\s", p.stdout), p.stdout
     assert "num_samples" in p.stdout and "num_params" not in p.stdout
+
+
+def test_eval_takes_its_own_malloc_and_refuses_an_unknown_one(tiny_run, tmp_path):
+    ckpt = tiny_run / "checkpoints" / "last.ckpt"  # trained with malloc=auto: eval's choice is its own
+    p = cli("eval.py", f"ckpt_path={ckpt}", "split=val", "malloc=system", "hydra.run.dir=ev", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert json.loads((tmp_path / "ev" / "metrics.json").read_text())["malloc"] == "system"
+    p = cli("eval.py", f"ckpt_path={ckpt}", "split=val", "malloc=jemalloc", "hydra.run.dir=ev2", cwd=tmp_path)
+    assert p.returncode != 0 and "malloc='jemalloc': must be one of auto, keep, system" in p.stderr
+    assert "Traceback" not in p.stderr and not (tmp_path / "ev2" / "metrics.json").exists()
 
 
 def test_eval_num_samples_evaluates_that_many_samples_of_the_split(tiny_run, tmp_path, monkeypatch):

@@ -109,17 +109,20 @@ def test_system_changes_nothing(no_glibc, monkeypatch):
 
 
 def test_an_unknown_choice_is_refused():
-    with pytest.raises(ValueError, match=r"malloc='jemalloc': expected one of auto, keep, system"):
+    with pytest.raises(ValueError, match=r"malloc='jemalloc': must be one of auto, keep, system"):
         malloc.apply_malloc("jemalloc")
 
 
 @pytest.mark.skipif(not LINUX, reason="benchmarks/bench_malloc.py compares glibc's malloc settings: Linux only")
-def test_the_malloc_benchmark_runs_each_side_in_its_own_process_and_prints_the_paired_ratio():
+@pytest.mark.parametrize("what", ["train step", "evaluation forward"])
+def test_the_malloc_benchmark_runs_each_side_in_its_own_process_and_prints_the_paired_ratio(what):
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_malloc.py"
     done = subprocess.run([sys.executable, str(script), "--experiment", "tiny", "--threads", "1", "--rounds", "2",
-                           "--steps", "1"], capture_output=True, text=True, timeout=300)
+                           "--steps", "1", *(["--eval"] if what == "evaluation forward" else [])],
+                          capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     out = done.stdout
+    assert re.search(rf"^torch .*, {what}; 2 rounds of 1 timed steps a process$", out, flags=re.M), out
     # rounds alternate the order: system, keep / keep, system
     assert re.findall(r"^round (\d) (system|keep):", out, flags=re.M) == [("1", "system"), ("1", "keep"),
                                                                         ("2", "keep"), ("2", "system")]

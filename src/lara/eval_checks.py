@@ -16,7 +16,7 @@ from lara.model_keys import LARA_TARGET, model_target, without_lara_keys
 from lara.records import flat_config
 
 # Keys eval.yaml takes itself; any other key given to eval belongs to the checkpoint's config.
-EVAL_KEYS = ("ckpt_path", "split", "eval", "trainer", "data", "grid", "hydra")
+EVAL_KEYS = ("ckpt_path", "split", "eval", "trainer", "data", "grid", "malloc", "hydra")
 # Config groups that make the model: build.build_model reads these (and the grid).
 MODEL_KEYS = ("encoder", "input_emb", "query", "embed_dim", "latents", "decoder", "azimuth_bias")
 _ABSENT = object()

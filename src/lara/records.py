@@ -351,6 +351,7 @@ class EvalRecord:
     checkpoint_sha256: str | None = None
     checkpoint_model: dict | None = None
     checkpoint_choices: dict | None = None
+    malloc: str | None = None  # "keep" | "system": how this eval's process allocated (lara.training.malloc)
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -360,7 +361,7 @@ class EvalRecord:
             "split": self.split, "overrides": self.overrides,
             "drop_cameras": self.drop_cameras, "extrinsic_noise_deg": self.extrinsic_noise_deg,
             "num_samples": self.num_samples, self.split: clean_metrics(self.values), "wall_time_s": self.wall_time_s, "output_dir": self.output_dir,
-            **self.extra,
+            "malloc": self.malloc, **self.extra,
         }
 
     @classmethod

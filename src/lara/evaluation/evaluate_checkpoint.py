@@ -14,6 +14,7 @@ from lara.evaluation.rig_changes import PerturbedRig, kept_camera_indices
 from lara.training.build import build_datamodule, build_module, build_trainer
 from lara.training.callbacks import BevExampleImages
 from lara.training.checkpoints import load_checkpoint
+from lara.training.malloc import apply_malloc
 from lara.hydra_context import hydra_context
 from lara.records import EvalRecord, upgraded_config
 from lara.run_summary import print_summary
@@ -135,6 +136,7 @@ def evaluate(cfg: DictConfig) -> EvalRecord:
     output_dir.mkdir(parents=True, exist_ok=True)
     drop, noise = list(cfg.eval.drop_cameras), float(cfg.eval.extrinsic_noise_deg)
     start = time.time()
+    malloc = apply_malloc(cfg.malloc)  # before the datamodule forks its workers: they inherit it
     ckpt_path, ckpt = load_checkpoint(cfg.ckpt_path)
     stored = upgraded_config(dict(ckpt.get("lara_config") or {}))
     check_eval_overrides(cfg, stored)
@@ -166,6 +168,7 @@ def evaluate(cfg: DictConfig) -> EvalRecord:
         num_samples=num_samples,
         wall_time_s=time.time() - start,
         output_dir=str(output_dir.resolve()),
+        malloc=malloc,
     )
     record.write(output_dir / "metrics.json")
     print_summary({"status": "ok", cfg.split: values, "num_samples": num_samples, "wall_time_s": record.wall_time_s},
