@@ -35,7 +35,7 @@ SIDES = ("system", "keep")
 
 
 def child(args) -> dict:
-    """One side: build, warm up, time --steps train steps; what the parent prints."""
+    """One side: build, warm up, time --steps train steps (or evaluation forwards); what the parent prints."""
     applied = apply_malloc(args.child)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -43,16 +43,16 @@ def child(args) -> dict:
     if args.compile:
         model.compile()  # in place, as training's compile=true
 
-    def step():
-        if args.eval:
-            with torch.inference_mode():  # as Lightning's test loop runs the model
-                model(*inputs).sigmoid()
-            return
-        forward_backward()
-        optimiser.step()
-
     if args.eval:
         model.eval()
+
+        def step():
+            with torch.inference_mode():  # as Lightning's test loop runs the model
+                model(*inputs).sigmoid()
+    else:
+        def step():
+            forward_backward()
+            optimiser.step()
 
     for _ in range(2):  # compiles (forward, backward) under --compile; the heap settles under keep
         step()

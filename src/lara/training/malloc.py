@@ -8,10 +8,9 @@ the paper-scale step took 0.2-0.4 M minor faults a step (1.0-1.3 s of system tim
 official code's 0.6-1.5 M. `python benchmarks/bench_malloc.py` (fresh processes in turn, each side
 its own: glibc's defaults cannot be restored inside a process): paper step eager 0.71x, compiled
 0.82x with keep (medians of 4 rounds), peak resident memory 6 % and 17 % higher; its evaluation
-forward (`--eval`) 0.68x; the CPU demo's
-small tensors never leave the heap (no faults either way), so it is unchanged. Freed memory is
-reused instead of returned, so a process stays at its peak, which a training process reaches every
-step anyway.
+forward (`--eval`) 0.68x; the CPU demo's small tensors never leave the heap (no faults either way),
+so it is unchanged. Freed memory is reused instead of returned, so a process stays at its peak,
+which a training process reaches every step anyway.
 
 Only glibc (Linux) has mallopt; `malloc: auto` leaves other systems' allocators as they are.
 Where blocks sit in memory changes no value: the setting is result-neutral.
